@@ -1,0 +1,55 @@
+# fault_monitor: `make demo` runs the main job, `make test` runs every test.
+# Both create .venv (Python 3.11) from requirements.txt on first use and set the ROS
+# environment themselves: no sourcing, no other step.
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(CURDIR)/$(VENV)/bin
+STAMP := $(VENV)/.installed
+DURATION ?= 60
+
+# ROS 2 from PyPI wheels installs into the venv prefix.
+export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+# DDS stays on this machine, in a domain claimed for this make run (see fault_monitor/ros_env.py).
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID := $(shell exec $(PYTHON) -m fault_monitor.ros_env)
+export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
+export PYTHONUNBUFFERED := 1
+export PATH := $(BIN):$(PATH)
+
+.PHONY: venv test demo bench model bags dataset clean
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	@echo "== creating $(VENV) (first use only)"
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $@
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -ra $(PYTEST_ARGS)
+
+demo: $(STAMP)
+	$(BIN)/demo --duration $(DURATION)
+
+# Benchmarks quoted in README.md (each prints its figures and writes results/).
+bench: $(STAMP)
+	$(BIN)/python bench/bench_sim.py
+	$(BIN)/python bench/bench_monitor.py
+	$(BIN)/python bench/bench_replay.py
+
+# Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/*.png).
+model: $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --seed 1 --out data/generalization
+	$(BIN)/train --data data/generalization --out models/dcnn.pt
+
+# Reproduce the shipped scenario bags (bags/*.mcap).
+bags: $(STAMP)
+	$(BIN)/generate_bags --out bags
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache .ros_log

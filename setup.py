@@ -1,0 +1,43 @@
+"""ament_python package fault_monitor: holds the Python packages fault_monitor and sim_joint."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "fault_monitor"
+
+EXECUTABLES = {
+    "sim_joint": "sim_joint.node:main",
+    "generate_dataset": "sim_joint.generate_dataset:main",
+    "monitor": "fault_monitor.monitor_node:main",
+    "train": "fault_monitor.train:main",
+    "evaluate": "fault_monitor.evaluate:main",
+    "record": "fault_monitor.record:main",
+    "replay": "fault_monitor.replay:main",
+    "generate_bags": "fault_monitor.generate_bags:main",
+    "dashboard_bridge": "fault_monitor.dashboard_bridge:main",
+    "dashboard": "fault_monitor.dashboard:main",
+    "demo": "fault_monitor.demo:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["fault_monitor", "fault_monitor.*", "sim_joint", "sim_joint.*"]),
+    package_data={"fault_monitor": ["dashboard_static/*"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/models", glob("models/*.urdf") + glob("models/*.pt") + glob("models/*.json")),
+        (f"share/{PACKAGE}/dashboards", glob("dashboards/*.json")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="fault_monitor developers",
+    maintainer_email="fault-monitor@example.com",
+    description="Online sensor/actuator fault diagnosis for robot joints with a deep 1-D CNN.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
+)

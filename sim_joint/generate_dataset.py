@@ -1,0 +1,96 @@
+"""`generate_dataset`: simulate episodes of a protocol without ROS and write them to disk.
+
+    generate_dataset --protocol generalization --episodes 400 --seed 1 --out data/gen
+
+Deterministic per seed (each episode has its own seed derived from the dataset seed and
+its id), parallel over the available cores, one episode in memory per worker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
+from sim_joint.protocols import PROTOCOLS, EpisodeSpec, episodes_for
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import STREAMS, ArmSimulator
+
+
+def simulate(spec: EpisodeSpec) -> dict:
+    """Run one episode; returns every stream (n, 6) and `label`."""
+    sim = ArmSimulator(spec.sim_config(), schedule=spec.schedule())
+    out = sim.run(spec.num_samples)
+    return {name: out[name] for name in STREAMS} | {"label": out.label}
+
+
+def _work(args: tuple[Path, dict]) -> tuple[EpisodeRecord, float]:
+    root, spec_dict = args
+    start = time.process_time()
+    arrays = simulate(EpisodeSpec.from_dict(spec_dict))
+    record = write_episode(root, spec_dict, arrays)
+    return record, time.process_time() - start
+
+
+def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = None, workers: int | None = None,
+             progress: bool = True) -> dict:
+    """Write the dataset; returns throughput figures (simulated s per CPU s)."""
+    specs = episodes_for(protocol, seed, num_episodes)
+    write_header(out, protocol, seed, JOINT_NAMES, STREAMS, {"num_episodes": len(specs)})
+    workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
+    jobs = [(out, spec.to_dict()) for spec in specs]
+    cpu = 0.0
+    wall = time.perf_counter()
+    records = []
+    bar = tqdm(total=len(jobs), desc=f"{protocol} episodes", unit="ep", disable=not progress)
+    if workers == 1:
+        results = map(_work, jobs)
+        pool = None
+    else:
+        pool = get_context("fork").Pool(workers)
+        results = pool.imap_unordered(_work, jobs)
+    try:
+        for record, cpu_s in results:
+            append_index(out, record)
+            records.append(record)
+            cpu += cpu_s
+            bar.update(1)
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.close()
+            pool.join()
+    wall = time.perf_counter() - wall
+    simulated = sum(spec.duration_s for spec in specs)
+    return {"episodes": len(specs), "simulated_s": simulated, "cpu_s": cpu, "wall_s": wall,
+            "realtime_per_core": simulated / cpu if cpu else float("nan"), "workers": workers}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="generate_dataset", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--protocol", choices=PROTOCOLS, default="generalization")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="number of episodes (generalization; default 400). The paper protocol is fixed at 60.")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--out", type=Path, required=True, help="output directory (created)")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    args = parser.parse_args(argv)
+    if args.episodes is not None and args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    if args.out.exists() and any(args.out.iterdir()):
+        parser.error(f"--out {args.out} exists and is not empty")
+    stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers)
+    print(f"wrote {stats['episodes']} episodes ({stats['simulated_s']:.0f} simulated s) to {args.out} in "
+          f"{stats['wall_s']:.1f} s wall; {stats['realtime_per_core']:.1f}x real time per core")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,241 @@
+"""Closed-loop simulation of the arm: Pinocchio forward dynamics at 0.1 ms, 1 kHz control.
+
+Per 1 ms sample k (time t_k = k ms):
+  1. sensors read the true state:  y = lambda (q + n_q) + f_b, quantised to the encoder
+     resolution; velocity lambda (v + n_v)  (the derivative of the same faulty sensor);
+  2. the computed-torque controller, with the arm's model (payload included, as set on a
+     real controller), sees only the sensors:
+        tau_cmd = RNEA(y, yd, qdd_ref + Kp (q_ref - y) + Kd (qd_ref - yd)) + b_v yd,
+     saturated at the torque limit;
+  3. the actuator delivers tau = sat(rho tau_cmd + f_a), held for the next 1 ms; the joint
+     torque sensor measures tau + n_tau;
+  4. ten 0.1 ms semi-implicit Euler steps of  qdd = ABA(q, v, tau - b_v v_k + tau_stop)
+     (viscous friction b_v v evaluated once per 1 ms sample: over 1 ms it changes by under
+     2 % of itself, and the saving keeps generation above 20x real time per core).
+The sample published for t_k is (y, yd, tau_meas) with the command (q_ref, qd_ref, tau_cmd).
+tau_stop is a stiff spring-damper at the position limits, felt only past them (a frozen
+sensor or a limp joint can drive a joint into its stop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from fault_monitor.labels import HEALTHY, FaultLabel
+from sim_joint.faults import FaultState, JointFault, HEALTHY_JOINT
+from sim_joint.robot import NUM_JOINTS, VISCOUS_FRICTION, Robot, load_robot
+from sim_joint.trajectory import SineTrajectory
+
+SAMPLE_PERIOD_S = 1e-3
+SUBSTEPS = 10                      # 0.1 ms integration step
+ENCODER_BITS = 19                  # single-turn absolute encoder
+CHUNK = 10_000                     # samples whose reference and noise are prepared at once
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Measurement noise. Defaults: a 19-bit encoder with 10 urad of noise, 1 mrad/s on the
+    velocity estimate, and joint torque sensors with 0.05 N m (large joints) and 0.02 N m
+    (wrists) standard deviation. `scale` multiplies every standard deviation."""
+
+    position_std: float = 1e-5
+    velocity_std: float = 1e-3
+    torque_std: tuple[float, ...] = (0.05, 0.05, 0.05, 0.02, 0.02, 0.02)
+    encoder_bits: int = ENCODER_BITS
+    scale: float = 1.0
+
+    @property
+    def resolution(self) -> float:
+        return 2 * np.pi / 2 ** self.encoder_bits
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Computed-torque gains from a critically damped closed-loop bandwidth (same on every joint)."""
+
+    bandwidth_hz: float = 6.0
+    damping_ratio: float = 1.0
+
+    @property
+    def kp(self) -> float:
+        return (2 * np.pi * self.bandwidth_hz) ** 2
+
+    @property
+    def kd(self) -> float:
+        return 2 * self.damping_ratio * 2 * np.pi * self.bandwidth_hz
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    trajectory: SineTrajectory = field(default_factory=SineTrajectory)
+    payload_kg: float = 0.0
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ScheduledFault:
+    """At time_s, joint gets `fault` (HEALTHY_JOINT clears it)."""
+
+    time_s: float
+    joint: int
+    fault: JointFault
+
+
+STREAMS = ("q_ref", "qd_ref", "q_sensor", "v_sensor", "tau_meas", "tau_cmd", "q_true")
+
+
+class Streams:
+    """Preallocated per-sample arrays (n, 6) of every stream plus the per-joint label."""
+
+    def __init__(self, n: int) -> None:
+        self.arrays = {name: np.empty((n, NUM_JOINTS), dtype=np.float64) for name in STREAMS}
+        self.label = np.empty((n, NUM_JOINTS), dtype=np.int8)   # class_id 1..10
+        self.n = n
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.label if name == "label" else self.arrays[name]
+
+
+class ArmSimulator:
+    """The simulated arm in closed loop. Offline and live use the same `advance` loop."""
+
+    def __init__(self, config: SimConfig = SimConfig(), schedule: list[ScheduledFault] | None = None,
+                 robot: Robot | None = None) -> None:
+        self.config = config
+        self.robot = robot if robot is not None else load_robot(config.payload_kg)
+        self.robot_for_control = self.robot  # the controller's model: same arm, same payload
+        config.trajectory.check_limits(self.robot.velocity_limit, self.robot.position_limit)
+        self._model = self.robot.model
+        self._data = self._model.createData()
+        self._ctrl_data = self.robot_for_control.model.createData()
+        self._rng = np.random.default_rng(config.seed)
+        self.faults = FaultState(NUM_JOINTS)
+        self._schedule = sorted(schedule or [], key=lambda e: e.time_s)
+        self._next_event = 0
+        self.k = 0
+        q0, v0, _ = config.trajectory.sample(0.0)
+        self.q = np.array(q0, dtype=float)
+        self.v = np.array(v0, dtype=float)
+        self._last_y = self.q.copy()
+        self._kp = config.controller.kp
+        self._kd = config.controller.kd
+        noise = config.noise
+        self._noise_std = np.stack([np.full(NUM_JOINTS, noise.position_std), np.full(NUM_JOINTS, noise.velocity_std),
+                                    np.asarray(noise.torque_std, dtype=float)]) * noise.scale
+        self._resolution = noise.resolution
+        self._tau_limit = self.robot.torque_limit
+        self._q_limit = self.robot.position_limit
+        self._stop_margin = 0.1
+        # Stop stiffness/damping scaled by each joint's inertia: a 200 Hz, well-damped stop.
+        inertia = np.diag(pin.crba(self._model, self._model.createData(), self.q)).copy()
+        w = 2 * np.pi * 200.0
+        self._stop_k = inertia * w * w
+        self._stop_c = inertia * 2 * 0.7 * w
+
+    @property
+    def time_s(self) -> float:
+        """Time of the next sample to be produced."""
+        return self.k * SAMPLE_PERIOD_S
+
+    @property
+    def labels(self) -> list[FaultLabel]:
+        return list(self.faults.labels)
+
+    def inject(self, joint: int, fault: JointFault) -> None:
+        """Apply `fault` on `joint` from the next sample on (HEALTHY_JOINT clears)."""
+        self.faults.set(joint, fault, last_reading=float(self._last_y[joint]))
+
+    def clear_faults(self) -> None:
+        for j in range(NUM_JOINTS):
+            self.inject(j, HEALTHY_JOINT)
+
+    def _apply_due_events(self, t: float) -> None:
+        while self._next_event < len(self._schedule) and self._schedule[self._next_event].time_s <= t + 1e-12:
+            event = self._schedule[self._next_event]
+            self.inject(event.joint, event.fault)
+            self._next_event += 1
+
+    def advance(self, out: Streams, start: int = 0, count: int | None = None) -> None:
+        """Produce `count` samples into out[start:start+count] (chunking does not change them)."""
+        count = out.n - start if count is None else count
+        for chunk_start in range(start, start + count, CHUNK):
+            self._advance_chunk(out, chunk_start, min(CHUNK, start + count - chunk_start))
+
+    def _advance_chunk(self, out: Streams, start: int, count: int) -> None:
+        end = start + count
+        arrays = out.arrays
+        # Reference and noise for the whole chunk in a few vectorised calls; the noise is
+        # drawn in sample order, so any chunking gives the same stream for a seed.
+        t = (self.k + np.arange(count)) * SAMPLE_PERIOD_S
+        q_ref, qd_ref, qdd_ref = self.config.trajectory.sample(t)
+        arrays["q_ref"][start:end] = q_ref
+        arrays["qd_ref"][start:end] = qd_ref
+        ff_acc = qdd_ref + self._kp * q_ref + self._kd * qd_ref  # reference part of the PD law
+        noise = self._rng.standard_normal((count, 3, NUM_JOINTS)) * self._noise_std
+        noise_q, noise_v = noise[:, 0], noise[:, 1]
+
+        model, data, cdata = self._model, self._data, self._ctrl_data
+        cmodel = self.robot_for_control.model
+        aba, rnea = pin.aba, pin.rnea
+        faults = self.faults
+        kp, kd = self._kp, self._kd
+        res = self._resolution
+        tau_limit, neg_limit, q_limit = self._tau_limit, -self._tau_limit, self._q_limit
+        stop_band = q_limit - self._stop_margin
+        friction = VISCOUS_FRICTION
+        h = SAMPLE_PERIOD_S / SUBSTEPS
+        y_o, yd_o, tm_o, tc_o = arrays["q_sensor"], arrays["v_sensor"], arrays["tau_meas"], arrays["tau_cmd"]
+        qt_o, lab_o = arrays["q_true"], out.label
+        q, v = self.q, self.v
+        schedule = self._schedule
+        for c in range(count):
+            i = start + c
+            if self._next_event < len(schedule):
+                self._apply_due_events(self.k * SAMPLE_PERIOD_S)
+            gain = faults.sensor_gain
+            # 1. sensors
+            y = np.rint((gain * (q + noise_q[c]) + faults.sensor_offset) / res) * res
+            yd = gain * (v + noise_v[c])
+            # 2. controller
+            tau_cmd = rnea(cmodel, cdata, y, yd, ff_acc[c] - (kp * y + kd * yd)) + friction * yd
+            np.minimum(np.maximum(tau_cmd, neg_limit, out=tau_cmd), tau_limit, out=tau_cmd)
+            # 3. actuator
+            tau = faults.actuator_gain * tau_cmd + faults.actuator_offset
+            np.minimum(np.maximum(tau, neg_limit, out=tau), tau_limit, out=tau)
+            qt_o[i] = q
+            y_o[i] = y
+            yd_o[i] = yd
+            tm_o[i] = tau
+            tc_o[i] = tau_cmd
+            lab_o[i] = faults.class_ids
+            # 4. dynamics
+            if (np.abs(q) > stop_band).any():
+                for _ in range(SUBSTEPS):
+                    over = np.abs(q) - q_limit
+                    stop = np.where(over > 0, -self._stop_k * np.sign(q) * over - self._stop_c * v, 0.0)
+                    v += aba(model, data, q, v, tau - friction * v + stop) * h
+                    q += v * h
+            else:
+                # Friction is evaluated at the 1 kHz sample rate (see module doc); the
+                # rigid-body dynamics are integrated at 0.1 ms.
+                tau_net = tau - friction * v
+                for _ in range(SUBSTEPS):
+                    v += aba(model, data, q, v, tau_net) * h
+                    q += v * h
+            self._last_y = y
+            self.k += 1
+        tm_o[start:end] += noise[:, 2]  # the torque sensor's noise
+
+    def run(self, n: int) -> Streams:
+        """Simulate n samples (n ms) and return every stream."""
+        out = Streams(n)
+        self.advance(out)
+        return out
