@@ -1,0 +1,32 @@
+"""ROS messages of the simulator's streams: used by the live node and by generate_bags."""
+
+from __future__ import annotations
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from fault_monitor.fault_label_msg import TruthEntry, fault_truth_message, to_time
+from sim_joint.faults import FaultState
+
+
+def joint_state(names: list[str], stamp_ns: int, position: np.ndarray, velocity: np.ndarray,
+                effort: np.ndarray, frame_id: str = "") -> JointState:
+    msg = JointState()
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.name = names
+    msg.position = position.tolist()
+    msg.velocity = velocity.tolist()
+    msg.effort = effort.tolist()
+    return msg
+
+
+def truth_entries(names: list[str], faults: FaultState, since_ns: list[int]) -> list[TruthEntry]:
+    return [TruthEntry(joint=name, label=faults.labels[j], sensor_gain=float(faults.sensor_gain[j]),
+                       sensor_offset=float(faults.sensor_offset[j]), actuator_gain=float(faults.actuator_gain[j]),
+                       actuator_offset=float(faults.actuator_offset[j]), since_ns=since_ns[j])
+            for j, name in enumerate(names)]
+
+
+def truth_message(names: list[str], faults: FaultState, since_ns: list[int], robot: str, stamp_ns: int):
+    return fault_truth_message(truth_entries(names, faults, since_ns), robot, stamp_ns)
