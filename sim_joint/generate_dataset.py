@@ -39,9 +39,11 @@ def _work(args: tuple[Path, dict]) -> tuple[EpisodeRecord, float]:
 
 
 def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = None, workers: int | None = None,
-             progress: bool = True) -> dict:
-    """Write the dataset; returns throughput figures (simulated s per CPU s)."""
-    specs = episodes_for(protocol, seed, num_episodes)
+             progress: bool = True, limit: int | None = None) -> dict:
+    """Write the dataset; returns throughput figures (simulated s per CPU s).
+
+    limit keeps only the first `limit` episodes of the protocol (quick checks)."""
+    specs = episodes_for(protocol, seed, num_episodes)[:limit]
     write_header(out, protocol, seed, JOINT_NAMES, STREAMS, {"num_episodes": len(specs)})
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
     jobs = [(out, spec.to_dict()) for spec in specs]
@@ -81,12 +83,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True, help="output directory (created)")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N episodes (quick checks)")
     args = parser.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         parser.error("--episodes must be >= 1")
     if args.out.exists() and any(args.out.iterdir()):
         parser.error(f"--out {args.out} exists and is not empty")
-    stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers)
+    stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers, limit=args.limit)
     print(f"wrote {stats['episodes']} episodes ({stats['simulated_s']:.0f} simulated s) to {args.out} in "
           f"{stats['wall_s']:.1f} s wall; {stats['realtime_per_core']:.1f}x real time per core")
     return 0

@@ -1,0 +1,159 @@
+"""Training loop shared by every torch classifier: Adam, per-epoch exponential LR decay,
+L2 regularisation, early stopping on the validation split, fixed seeds, CPU only.
+
+Each epoch draws a class-balanced sample of the training windows (at most
+`max_per_class` per class, fresh every epoch): healthy windows outnumber each fault by
+~50:1 in the generalization protocol, and an unbalanced loss would learn "healthy".
+"""
+
+from __future__ import annotations
+
+import copy
+import random
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from fault_monitor.labels import NUM_CLASSES
+from fault_monitor.windows import WindowSet
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 40
+    batch_size: int = 128
+    lr: float = 1e-3
+    lr_decay: float = 0.95          # multiplied into the learning rate after every epoch
+    weight_decay: float = 1e-4      # L2 on the weights (Adam's weight_decay term)
+    patience: int = 8               # epochs without a better validation loss before stopping
+    max_per_class: int = 3000       # training windows per class and epoch
+    seed: int = 0
+    threads: int = 2
+    progress: bool = True
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class History:
+    epochs: list[dict] = field(default_factory=list)
+    best_epoch: int = -1
+    stopped_early: bool = False
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def balanced_epoch(labels: np.ndarray, max_per_class: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of one epoch: up to max_per_class windows of every class, shuffled."""
+    picks = []
+    for c in range(NUM_CLASSES):
+        idx = np.flatnonzero(labels == c)
+        if idx.size > max_per_class:
+            idx = rng.choice(idx, max_per_class, replace=False)
+        picks.append(idx)
+    out = np.concatenate(picks)
+    rng.shuffle(out)
+    return out
+
+
+def predict_logits(model: nn.Module, windows: WindowSet, batch_size: int = 512) -> np.ndarray:
+    model.eval()
+    out = np.empty((len(windows), NUM_CLASSES), dtype=np.float32)
+    with torch.inference_mode():
+        for s in range(0, len(windows), batch_size):
+            idx = np.arange(s, min(s + batch_size, len(windows)))
+            out[idx] = model(torch.from_numpy(windows.batch(idx))).numpy()
+    return out
+
+
+def _evaluate(model: nn.Module, windows: WindowSet, index: np.ndarray, batch_size: int) -> tuple[float, float]:
+    logits = predict_logits(model, windows.subset(index), batch_size)
+    labels = torch.from_numpy(windows.label[index])
+    loss = nn.functional.cross_entropy(torch.from_numpy(logits), labels).item()
+    return loss, float((logits.argmax(1) == windows.label[index]).mean())
+
+
+def fit(model: nn.Module, train: WindowSet, val: WindowSet, config: TrainConfig) -> History:
+    """Train `model` in place (its best-validation-loss weights are restored at the end)."""
+    seed_everything(config.seed)
+    torch.set_num_threads(config.threads)
+    rng = np.random.default_rng(config.seed)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=config.lr_decay)
+    # A fixed, balanced validation sample keeps each epoch's evaluation cheap and comparable.
+    val_index = balanced_epoch(val.label, max(200, config.max_per_class // 3), np.random.default_rng(config.seed + 1))
+    history = History()
+    best_loss, best_state, stale = float("inf"), copy.deepcopy(model.state_dict()), 0
+    start = time.perf_counter()
+    for epoch in range(config.epochs):
+        model.train()
+        order = balanced_epoch(train.label, config.max_per_class, rng)
+        total, correct, loss_sum = 0, 0, 0.0
+        bar = tqdm(range(0, len(order), config.batch_size), desc=f"epoch {epoch + 1}/{config.epochs}",
+                   leave=False, disable=not config.progress)
+        for s in bar:
+            idx = order[s: s + config.batch_size]
+            x = torch.from_numpy(train.batch(idx))
+            y = torch.from_numpy(train.label[idx])
+            optimiser.zero_grad(set_to_none=True)
+            logits = model(x)
+            loss = nn.functional.cross_entropy(logits, y)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"training diverged at epoch {epoch + 1} (loss {loss.item()}); "
+                                         f"lower the learning rate (now {schedule.get_last_lr()[0]:g})")
+            loss.backward()
+            optimiser.step()
+            total += len(idx)
+            correct += int((logits.argmax(1) == y).sum())
+            loss_sum += loss.item() * len(idx)
+            bar.set_postfix(loss=f"{loss_sum / total:.4f}", acc=f"{correct / total:.4f}")
+        val_loss, val_acc = _evaluate(model, val, val_index, 512)
+        record = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "train_loss": loss_sum / total,
+                  "train_acc": correct / total, "val_loss": val_loss, "val_acc": val_acc,
+                  "seconds": time.perf_counter() - start}
+        history.epochs.append(record)
+        if config.progress:
+            tqdm.write(f"epoch {epoch + 1:3d}  lr {record['lr']:.2e}  train loss {record['train_loss']:.4f} "
+                       f"acc {record['train_acc']:.4f}  val loss {val_loss:.4f} acc {val_acc:.4f}")
+        schedule.step()
+        if val_loss < best_loss - 1e-4:
+            best_loss, best_state, stale = val_loss, copy.deepcopy(model.state_dict()), 0
+            history.best_epoch = epoch + 1
+        else:
+            stale += 1
+            if stale >= config.patience:
+                history.stopped_early = True
+                break
+    model.load_state_dict(best_state)
+    history.seconds = time.perf_counter() - start
+    return history
+
+
+def normalisation(train: WindowSet, sample: int = 4000, seed: int = 0, robust: bool = True
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-channel centre and scale over a random sample of training windows.
+
+    robust: median and 1.4826 x median absolute deviation (the std of a normal), which
+    measures the signal in units of its ordinary spread; mean and std otherwise."""
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(train), min(sample, len(train)), replace=False)
+    x = train.batch(idx).transpose(1, 0, 2).reshape(train.channels, -1)
+    if robust:
+        centre = np.median(x, axis=1)
+        scale = 1.4826 * np.median(np.abs(x - centre[:, None]), axis=1)
+    else:
+        centre, scale = x.mean(axis=1), x.std(axis=1)
+    return centre.astype(np.float32), np.maximum(scale, 1e-9).astype(np.float32)

@@ -1,0 +1,252 @@
+"""`sim_joint`: the simulated AUBO i3 streaming at 1000 Hz over ROS 2.
+
+Publishes, per 1 ms sample with header stamps in simulated time (exactly 1 ms apart):
+  /joint_states    sensor_msgs/JointState  position = sensor output, velocity, effort = measured torque
+  /joint_commands  sensor_msgs/JointState  reference position and velocity, commanded torque (effort)
+  /fault_truth     diagnostic_msgs/DiagnosticArray  injected truth per joint, on change and at 1 Hz
+Faults come from a YAML schedule (parameter `schedule`) and at run time from the
+`fault.<joint>` parameters, e.g.  ros2 param set /sim_joint fault.wrist1_joint F6.
+The simulation runs in its own thread, paced to the wall clock by deadlines (sample k is
+due at t0 + k ms / speed; a late thread catches up, so time never drifts).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import SetParametersResult
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from fault_monitor.ros_params import ParamSpec, declare, first_problem, handle_help, in_range, non_negative, positive
+from sim_joint.faults import JointFault
+from sim_joint.messages import joint_state, truth_message
+from sim_joint.robot import HOME, JOINT_NAMES, MAX_PAYLOAD_KG
+from sim_joint.schedule import ScheduleError, load_schedule, parse_fault_parameter
+from sim_joint.simulator import ArmSimulator, NoiseConfig, SimConfig, Streams
+from sim_joint.trajectory import DEFAULT_AMPLITUDE, DEFAULT_FREQUENCY, DEFAULT_PHASE, SineTrajectory
+
+FAULT_PREFIX = "fault."
+STREAM_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+TRUTH_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+MAX_BATCH = 50            # samples produced per wake-up when catching up
+RESYNC_AFTER_S = 1.0      # a thread this far behind re-anchors its clock (and says so)
+
+
+def _array_of(n: int, allow_empty: bool = True):
+    def check(value: object) -> str | None:
+        if allow_empty and len(value) == 0:  # type: ignore[arg-type]
+            return None
+        return None if len(value) == n else f"needs {n} values (one per joint), got {len(value)}"  # type: ignore
+    return check
+
+
+PARAMETERS = [
+    ParamSpec("robot_name", "aubo_i3", "hardware_id written into /fault_truth"),
+    ParamSpec("speed", 1.0, "simulated seconds per wall-clock second (>1: faster than real time)", positive),
+    ParamSpec("duration", 0.0, "stop after this many simulated seconds (0: run until stopped)", non_negative),
+    ParamSpec("schedule", "", "YAML fault schedule (see sim_joint/schedule.py); empty: none", read_only=True),
+    ParamSpec("seed", 0, "noise seed", read_only=True),
+    ParamSpec("payload_kg", 0.0, f"payload at the flange, 0..{MAX_PAYLOAD_KG} kg", in_range(0.0, MAX_PAYLOAD_KG),
+              read_only=True),
+    ParamSpec("noise_scale", 1.0, "multiplies every measurement-noise standard deviation", non_negative,
+              read_only=True),
+    ParamSpec("amplitude", list(DEFAULT_AMPLITUDE), "reference amplitude per joint (rad)", _array_of(6), True),
+    ParamSpec("frequency", list(DEFAULT_FREQUENCY), "reference frequency per joint (Hz)", _array_of(6), True),
+    ParamSpec("phase", list(DEFAULT_PHASE), "reference phase per joint (rad)", _array_of(6), True),
+    ParamSpec("offset", [float(x) for x in HOME], "reference offset per joint (rad)", _array_of(6), True),
+    ParamSpec("truth_period", 1.0, "seconds (simulated) between periodic /fault_truth messages", positive),
+] + [ParamSpec(f"{FAULT_PREFIX}{name}", "", f"inject on {name}: a label (F1..F10, or a name) with optional "
+               "overrides, e.g. 'F6 actuator_offset=1.2'; 'clear' heals", None) for name in JOINT_NAMES]
+
+
+class StartupError(RuntimeError):
+    """A parameter or schedule that makes the node refuse to start."""
+
+
+def build_config(values: dict) -> SimConfig:
+    problem = first_problem(PARAMETERS, values)
+    if problem:
+        raise StartupError(f"parameter {problem}")
+    trajectory_args = {k: tuple(float(x) for x in values[k]) for k in ("amplitude", "frequency", "phase", "offset")
+                       if len(values[k])}
+    try:
+        trajectory = SineTrajectory(**trajectory_args)
+        return SimConfig(trajectory=trajectory, payload_kg=float(values["payload_kg"]),
+                         noise=NoiseConfig(scale=float(values["noise_scale"])), seed=int(values["seed"]))
+    except ValueError as exc:
+        raise StartupError(f"trajectory: {exc}") from None
+
+
+class SimJointNode(Node):
+    """Publishes the simulated arm; the simulation itself lives in ArmSimulator."""
+
+    def __init__(self, **node_kwargs) -> None:
+        # node_kwargs (context, parameter_overrides, ...) go to rclpy's Node: in-process tests
+        super().__init__("sim_joint", allow_undeclared_parameters=True, **node_kwargs)
+        values = declare(self, PARAMETERS)
+        config = build_config(values)
+        schedule = []
+        if values["schedule"]:
+            try:
+                schedule = load_schedule(values["schedule"])
+            except ScheduleError as exc:
+                raise StartupError(str(exc)) from None
+        try:
+            self.sim = ArmSimulator(config, schedule=schedule)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.robot_name = str(values["robot_name"])
+        self.speed = float(values["speed"])
+        self.duration_samples = int(round(float(values["duration"]) * 1000))
+        self.truth_period_samples = max(1, int(round(float(values["truth_period"]) * 1000)))
+        self.names = list(JOINT_NAMES)
+        self.state_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.command_pub = self.create_publisher(JointState, "joint_commands", STREAM_QOS)
+        self.truth_pub = self.create_publisher(DiagnosticArray, "fault_truth", TRUTH_QOS)
+        self._pending: deque[tuple[int, JointFault]] = deque()
+        for j, name in enumerate(self.names):
+            text = str(values[f"{FAULT_PREFIX}{name}"])
+            if text:
+                try:
+                    self._pending.append((j, parse_fault_parameter(text, j)))
+                except ScheduleError as exc:
+                    raise StartupError(str(exc)) from None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.epoch_ns = (time.time_ns() // 1_000_000) * 1_000_000
+        self._since_ns = [self.epoch_ns] * len(self.names)
+        self._labels = [None] * len(self.names)
+        self.finished = threading.Event()
+        self._stop = threading.Event()
+        self.late_resyncs = 0
+        self._thread = threading.Thread(target=self._run, name="sim_joint", daemon=True)
+        self.get_logger().info(
+            f"streaming {len(self.names)} joints at 1000 Hz (speed x{self.speed:g}), {len(schedule)} scheduled faults")
+
+    # -- parameters -------------------------------------------------------------------
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        accepted = []
+        for p in params:
+            if p.name.startswith(FAULT_PREFIX):
+                joint = p.name[len(FAULT_PREFIX):]
+                if joint not in self.names:
+                    return SetParametersResult(successful=False, reason=(
+                        f"unknown joint {joint!r}; expected one of {', '.join(self.names)}"))
+                try:
+                    fault = parse_fault_parameter(str(p.value), self.names.index(joint)) if p.value else None
+                except ScheduleError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+                if fault is not None:
+                    accepted.append((self.names.index(joint), fault))
+                continue
+            spec = next((s for s in PARAMETERS if s.name == p.name), None)
+            if spec is None:
+                return SetParametersResult(successful=False, reason=f"unknown parameter {p.name!r}")
+            reason = spec.check(p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=f"{p.name}: {reason}")
+            if p.name == "speed":
+                self.speed = float(p.value)
+        self._pending.extend(accepted)
+        return SetParametersResult(successful=True)
+
+    # -- simulation thread --------------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+
+    def _apply_pending(self) -> bool:
+        changed = False
+        while self._pending:
+            joint, fault = self._pending.popleft()
+            self.sim.inject(joint, fault)
+            changed = True
+        return changed
+
+    def _publish_truth_if_needed(self, stamp_ns: int, force: bool) -> None:
+        labels = list(self.sim.faults.labels)
+        changed = labels != self._labels
+        for j, label in enumerate(labels):
+            if label is not self._labels[j]:
+                self._since_ns[j] = stamp_ns
+        self._labels = labels
+        if changed or force:
+            self.truth_pub.publish(truth_message(self.names, self.sim.faults, self._since_ns, self.robot_name, stamp_ns))
+
+    def _run(self) -> None:
+        buf = Streams(MAX_BATCH)
+        anchor_wall = time.perf_counter()
+        anchor_k = 0
+        speed = self.speed
+        while not self._stop.is_set():
+            if self.speed != speed:  # re-anchor on a speed change so no burst or pause follows
+                anchor_wall, anchor_k, speed = time.perf_counter(), self.sim.k, self.speed
+            period = 1e-3 / speed
+            due = anchor_k + int((time.perf_counter() - anchor_wall) / period) + 1 - self.sim.k
+            if due <= 0:
+                next_deadline = anchor_wall + (self.sim.k - anchor_k) * period
+                time.sleep(max(0.0, next_deadline - time.perf_counter()))
+                continue
+            if due * period > RESYNC_AFTER_S:
+                self.late_resyncs += 1
+                self.get_logger().warn(f"simulation {due * period:.2f} s behind the wall clock; re-anchoring")
+                anchor_wall, anchor_k = time.perf_counter(), self.sim.k
+                due = 1
+            count = min(due, MAX_BATCH)
+            if self.duration_samples:
+                count = min(count, self.duration_samples - self.sim.k)
+            for c in range(count):
+                k = self.sim.k
+                injected = self._apply_pending()
+                self.sim.advance(buf, c, 1)
+                stamp = self.epoch_ns + k * 1_000_000
+                a = buf.arrays
+                self.state_pub.publish(joint_state(self.names, stamp, a["q_sensor"][c], a["v_sensor"][c],
+                                                   a["tau_meas"][c]))
+                self.command_pub.publish(joint_state(self.names, stamp, a["q_ref"][c], a["qd_ref"][c],
+                                                     a["tau_cmd"][c]))
+                self._publish_truth_if_needed(stamp, force=injected or k % self.truth_period_samples == 0)
+            if self.duration_samples and self.sim.k >= self.duration_samples:
+                self.get_logger().info(f"duration reached: {self.sim.k} samples")
+                self.finished.set()
+                return
+
+
+def main(argv: list[str] | None = None) -> int:
+    handle_help("sim_joint", __doc__.split("\n\n")[0], PARAMETERS, argv)
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = SimJointNode()
+        node.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except StartupError as exc:
+        print(f"sim_joint: refusing to start: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

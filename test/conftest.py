@@ -1,0 +1,106 @@
+"""Shared fixtures: a private ROS domain per test, the ROS environment, real child processes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+VENV = Path(sys.prefix)
+REPO = Path(__file__).resolve().parent.parent
+# ROS 2 from PyPI lives in the venv prefix; set before anything imports rclpy.
+os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_LOG_DIR", str(REPO / ".ros_log"))
+
+from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
+
+
+def executable(name: str) -> str:
+    """Path of one of the package's console scripts in the venv."""
+    path = VENV / "bin" / name
+    if not path.exists():
+        pytest.fail(f"console script {name} missing from {path.parent}: run `make venv`")
+    return str(path)
+
+
+@pytest.fixture
+def ros_domain():
+    """A ROS domain id no other concurrent run uses; released after the test."""
+    domain = claim_domain_id()
+    yield domain
+    release_domain_id(domain)
+
+
+@pytest.fixture
+def ros_env(ros_domain) -> dict[str, str]:
+    """Environment for child processes: localhost DDS in this test's domain."""
+    return localhost_env(ros_domain)
+
+
+@pytest.fixture
+def rclpy_context(ros_domain):
+    """An initialised rclpy context in this test's domain (in-process nodes)."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+class Processes:
+    """Child processes started by a test; all stopped (SIGINT, then SIGKILL) at its end."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.procs: list[tuple[subprocess.Popen, Path]] = []
+
+    def start(self, args: list[str], env: dict[str, str], name: str | None = None) -> subprocess.Popen:
+        log = self.tmp_path / f"{name or Path(args[0]).name}.{len(self.procs)}.log"
+        handle = open(log, "wb")
+        proc = subprocess.Popen(args, env=env, stdout=handle, stderr=subprocess.STDOUT, cwd=REPO)
+        proc.log_path = log  # type: ignore[attr-defined]
+        self.procs.append((proc, log))
+        return proc
+
+    @staticmethod
+    def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return proc.returncode
+
+    @staticmethod
+    def output(proc: subprocess.Popen) -> str:
+        return Path(proc.log_path).read_text(errors="replace")  # type: ignore[attr-defined]
+
+    def stop_all(self) -> None:
+        for proc, _ in reversed(self.procs):
+            self.stop(proc)
+
+
+@pytest.fixture
+def processes(tmp_path):
+    procs = Processes(tmp_path)
+    yield procs
+    procs.stop_all()
+
+
+def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()

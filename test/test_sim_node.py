@@ -1,0 +1,155 @@
+"""The live sim_joint node: rate, stamps, run-time injection, /fault_truth, refusals."""
+
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from conftest import executable
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from fault_monitor.fault_label_msg import labels_by_joint, time_ns
+from sim_joint.node import SimJointNode
+
+
+class Recorder:
+    def __init__(self, node):
+        self.stamps = {"joint_states": [], "joint_commands": []}
+        self.arrival = {"joint_states": [], "joint_commands": []}
+        self.efforts = []
+        self.truth = []
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic in self.stamps:
+            node.create_subscription(JointState, topic, lambda m, t=topic: self._on_state(t, m), qos)
+        node.create_subscription(DiagnosticArray, "fault_truth", self.truth.append,
+                                 QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+
+    def _on_state(self, topic, msg):
+        self.stamps[topic].append(time_ns(msg.header.stamp))
+        self.arrival[topic].append(time.monotonic())
+        if topic == "joint_states":
+            self.efforts.append((time_ns(msg.header.stamp), list(msg.name), list(msg.effort)))
+
+
+@pytest.fixture
+def running_sim(rclpy_context):
+    from rclpy.node import Node
+
+    sim = SimJointNode(context=rclpy_context)
+    listener = Node("listener", context=rclpy_context)
+    recorder = Recorder(listener)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sim)
+    executor.add_node(listener)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin, daemon=True)
+    sim.start()
+    thread.start()
+    yield sim, listener, recorder
+    stop.set()
+    thread.join()
+    sim.stop()
+    sim.destroy_node()
+    listener.destroy_node()
+
+
+def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(running_sim):
+    sim, listener, rec = running_sim
+    deadline = time.monotonic() + 10
+    while len(rec.stamps["joint_states"]) < 200 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert rec.stamps["joint_states"], "no /joint_states received"
+    t0 = time.monotonic()
+    counts0 = {k: len(v) for k, v in rec.stamps.items()}
+    time.sleep(2.0)
+    elapsed = time.monotonic() - t0
+    for topic, stamps in rec.stamps.items():
+        rate = (len(stamps) - counts0[topic]) / elapsed
+        assert rate >= 990, f"{topic}: {rate:.0f} messages/s"
+        diffs = np.diff(np.array(stamps))
+        assert (diffs == 1_000_000).all(), f"{topic}: stamp spacing {set(diffs.tolist()) - {1_000_000}}"
+
+    # run-time injection through the parameter, validated
+    result = sim.set_parameters([Parameter("fault.wrist1_joint", value="F7")])[0]
+    assert result.successful, result.reason
+    injected_at = time.monotonic()
+    ok = False
+    while time.monotonic() - injected_at < 3.0 and not ok:
+        time.sleep(0.05)
+        ok = any(labels_by_joint(m).get("wrist1_joint") is not None and labels_by_joint(m)["wrist1_joint"].code == "F7"
+                 for m in rec.truth)
+    assert ok, "F7 on wrist1_joint never appeared on /fault_truth"
+    # ... and in the stream: a limp actuator delivers no torque, so the measured effort drops to noise
+    time.sleep(0.3)
+    recent = [e[2][3] for e in rec.efforts[-200:]]
+    assert np.abs(recent).max() < 0.2, "wrist1 effort should be noise only (rho = 0)"
+
+
+def test_bad_runtime_parameters_are_rejected_with_a_reason(running_sim):
+    sim, _, _ = running_sim
+    bad_label = sim.set_parameters([Parameter("fault.wrist1_joint", value="F42")])[0]
+    assert not bad_label.successful and "F42" in bad_label.reason
+    bad_joint = sim.set_parameters([Parameter("fault.elbow_joint", value="F6")])[0]
+    assert not bad_joint.successful and "unknown joint 'elbow_joint'" in bad_joint.reason
+    bad_speed = sim.set_parameters([Parameter("speed", value=-1.0)])[0]
+    assert not bad_speed.successful and "speed" in bad_speed.reason
+
+
+def test_periodic_truth_reports_every_joint(running_sim):
+    _, _, rec = running_sim
+    deadline = time.monotonic() + 5
+    while len(rec.truth) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert len(rec.truth) >= 2
+    assert [s.name for s in rec.truth[-1].status] == list(SimJointNode.__init__.__globals__["JOINT_NAMES"])
+
+
+def run_sim(args, env, timeout=30):
+    return subprocess.run([executable("sim_joint"), *args], env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_bad_schedule_is_refused_at_startup_naming_the_entry(tmp_path, ros_env):
+    schedule = tmp_path / "bad.yaml"
+    schedule.write_text("faults:\n  - {at: 1.0, joint: wrist1_joint, label: F6}\n  - {at: 2.0, joint: wrist7_joint, label: F1}\n")
+    result = run_sim(["--ros-args", "-p", f"schedule:={schedule}"], ros_env)
+    assert result.returncode == 2
+    assert "faults[1]" in result.stderr and "wrist7_joint" in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+
+
+@pytest.mark.parametrize("param,expected", [
+    ("payload_kg:=7.0", "payload_kg"),
+    ("amplitude:=[0.1,0.2]", "amplitude"),
+    ("fault.wrist1_joint:=F99", "F99"),
+    ("frequency:=[3.0,3.0,3.0,3.0,3.0,3.0]", "velocity limit"),
+])
+def test_bad_parameters_are_refused_at_startup(ros_env, param, expected):
+    result = run_sim(["--ros-args", "-p", param], ros_env)
+    assert result.returncode == 2, result.stderr
+    assert expected in result.stderr and "Traceback" not in result.stderr
+
+
+def test_help_needs_no_ros_graph():
+    result = subprocess.run([executable("sim_joint"), "--help"], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 0 and "fault.wrist1_joint" in result.stdout
+
+
+def test_schedule_file_drives_faults_and_duration_ends_the_run(tmp_path, ros_env, processes):
+    schedule = tmp_path / "s.yaml"
+    schedule.write_text("faults:\n  - {at: 0.5, joint: foreArm_joint, label: F4}\n")
+    proc = processes.start([executable("sim_joint"), "--ros-args", "-p", f"schedule:={schedule}", "-p",
+                            "duration:=1.5", "-p", "speed:=2.0"], ros_env)
+    assert proc.wait(timeout=30) == 0, processes.output(proc)
+    assert "duration reached: 1500 samples" in processes.output(proc)

@@ -1,0 +1,95 @@
+"""The closed-loop simulation: determinism, tracking, faults acting inside the loop."""
+
+import numpy as np
+import pytest
+
+from fault_monitor.labels import get_label
+from sim_joint.faults import HEALTHY_JOINT, nominal_fault
+from sim_joint.simulator import SUBSTEPS, ArmSimulator, NoiseConfig, ScheduledFault, SimConfig, Streams
+from sim_joint.trajectory import SineTrajectory
+
+WRIST1 = 3
+
+
+def test_integration_step_is_a_tenth_of_a_millisecond():
+    assert SUBSTEPS == 10  # ten Euler steps per 1 ms sample
+
+
+def test_same_seed_same_streams_other_seed_other_noise():
+    a = ArmSimulator(SimConfig(seed=5)).run(300)
+    b = ArmSimulator(SimConfig(seed=5)).run(300)
+    c = ArmSimulator(SimConfig(seed=6)).run(300)
+    for name in ("q_sensor", "tau_meas", "tau_cmd", "q_true"):
+        np.testing.assert_array_equal(a[name], b[name])
+    assert not np.array_equal(a["q_sensor"], c["q_sensor"])
+
+
+def test_chunked_advance_gives_the_same_samples_as_one_run():
+    whole = ArmSimulator(SimConfig(seed=2)).run(250)
+    sim = ArmSimulator(SimConfig(seed=2))
+    parts = Streams(250)
+    for start in range(0, 250, 7):
+        sim.advance(parts, start, min(7, 250 - start))
+    np.testing.assert_array_equal(whole["q_sensor"], parts["q_sensor"])
+    np.testing.assert_array_equal(whole["tau_meas"], parts["tau_meas"])
+
+
+def test_healthy_arm_tracks_its_reference_to_encoder_noise():
+    s = ArmSimulator(SimConfig(seed=1)).run(3000)
+    error = s["q_sensor"] - s["q_ref"]
+    assert np.sqrt((error ** 2).mean(axis=0)).max() < 5e-5  # rad; noise 1e-5 plus quantisation
+    assert (s["label"] == 10).all()
+
+
+def test_encoder_quantisation_and_noise_free_mode():
+    cfg = SimConfig(noise=NoiseConfig(scale=0.0), seed=0)
+    s = ArmSimulator(cfg).run(50)
+    resolution = cfg.noise.resolution
+    steps = s["q_sensor"] / resolution
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+
+
+def test_torque_stays_within_limits_even_when_a_joint_runs_away():
+    sim = ArmSimulator(SimConfig(seed=0), schedule=[ScheduledFault(0.2, 1, nominal_fault("F3", 100.0))])
+    s = sim.run(2500)
+    assert np.abs(s["tau_cmd"]).max() <= 100.0 + 1e-9
+    assert np.abs(s["q_true"]).max() < 3.05 + 0.1  # the stop holds the joint near its limit
+
+
+def test_actuator_offset_is_hidden_by_the_loop_and_shows_as_a_tracking_error():
+    onset = 1.0
+    fault = nominal_fault("F6", 30.0)
+    s = ArmSimulator(SimConfig(seed=3), schedule=[ScheduledFault(onset, WRIST1, fault)]).run(2500)
+    error = (s["q_sensor"] - s["q_ref"])[:, WRIST1]
+    before, after = np.abs(error[500:1000]).mean(), np.abs(error[1500:]).mean()
+    assert after > 20 * before
+    # the delivered (measured) torque differs from the command by exactly f_a, plus noise
+    delivered_minus_cmd = (s["tau_meas"] - s["tau_cmd"])[1500:, WRIST1]
+    assert delivered_minus_cmd.mean() == pytest.approx(fault.actuator_offset, abs=0.01)
+    assert (s["label"][:1000, WRIST1] == 10).all() and (s["label"][1000:, WRIST1] == 6).all()
+
+
+def test_controller_sees_the_faulty_sensor():
+    # A sensor gain makes the controller drive the TRUE joint to q_ref / lambda.
+    fault = nominal_fault("F1", 100.0)
+    traj = SineTrajectory(amplitude=(0.0,) * 6)
+    s = ArmSimulator(SimConfig(trajectory=traj, seed=0), schedule=[ScheduledFault(0.0, 2, fault)]).run(3000)
+    q_ref = s["q_ref"][-1, 2]
+    # y settles near q_ref (a residual error remains: the controller's gravity model is
+    # evaluated at the wrong, sensed, configuration); the arm itself sits near q_ref / lambda.
+    assert s["q_sensor"][-1, 2] == pytest.approx(q_ref, abs=3e-3)
+    assert s["q_true"][-1, 2] == pytest.approx(q_ref / fault.sensor_gain, abs=4e-3)
+    assert abs(s["q_true"][-1, 2] - q_ref) > 0.15
+
+
+def test_clearing_a_fault_restores_the_label():
+    schedule = [ScheduledFault(0.1, 0, nominal_fault("F4", 100.0)), ScheduledFault(0.3, 0, HEALTHY_JOINT)]
+    s = ArmSimulator(SimConfig(seed=0), schedule=schedule).run(500)
+    assert (s["label"][150:300, 0] == get_label("F4").class_id).all()
+    assert (s["label"][300:, 0] == 10).all()
+
+
+def test_trajectory_beyond_the_velocity_limit_is_refused():
+    with pytest.raises(ValueError, match="velocity limit"):
+        ArmSimulator(SimConfig(trajectory=SineTrajectory(amplitude=(2.0,) * 6, frequency=(1.0,) * 6,
+                                                         offset=(0.0,) * 6)))
