@@ -1,0 +1,108 @@
+"""Classification metrics, tables and plots shared by train, evaluate and the benches."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fault_monitor.labels import CODES, LABELS, NUM_CLASSES
+
+
+def confusion_matrix(truth: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    """(10, 10) counts: rows true class index, columns predicted."""
+    cm = np.zeros((NUM_CLASSES, NUM_CLASSES), dtype=np.int64)
+    np.add.at(cm, (np.asarray(truth), np.asarray(predicted)), 1)
+    return cm
+
+
+def summarize(truth: np.ndarray, predicted: np.ndarray) -> dict:
+    """Overall and balanced accuracy, per-class precision/recall/F1/support, confusion matrix."""
+    cm = confusion_matrix(truth, predicted)
+    support = cm.sum(axis=1)
+    predicted_count = cm.sum(axis=0)
+    tp = np.diag(cm)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        precision = np.where(predicted_count > 0, tp / predicted_count, np.nan)
+        recall = np.where(support > 0, tp / support, np.nan)
+        f1 = np.where(precision + recall > 0, 2 * precision * recall / (precision + recall), np.nan)
+    per_class = {code: {"precision": _f(precision[i]), "recall": _f(recall[i]), "f1": _f(f1[i]),
+                        "support": int(support[i])} for i, code in enumerate(CODES)}
+    return {"windows": int(cm.sum()), "accuracy": _f(tp.sum() / max(cm.sum(), 1)),
+            "balanced_accuracy": _f(np.nanmean(recall)), "per_class": per_class, "confusion": cm.tolist()}
+
+
+def _f(x: float) -> float | None:
+    return None if not np.isfinite(x) else round(float(x), 6)
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.2f}"
+
+
+def per_class_table(summary: dict) -> str:
+    rows = ["| class | name | precision % | recall % | F1 % | windows |", "|---|---|---|---|---|---|"]
+    for label in LABELS:
+        m = summary["per_class"][label.code]
+        rows.append(f"| {label.code} | {label.name} | {_pct(m['precision'])} | {_pct(m['recall'])} | "
+                    f"{_pct(m['f1'])} | {m['support']} |")
+    rows.append(f"| all | accuracy {_pct(summary['accuracy'])} %, balanced {_pct(summary['balanced_accuracy'])} % |"
+                f" | | | {summary['windows']} |")
+    return "\n".join(rows)
+
+
+def confusion_table(summary: dict) -> str:
+    cm = np.asarray(summary["confusion"])
+    rows = ["| true \\ predicted | " + " | ".join(CODES) + " |", "|---" * (NUM_CLASSES + 1) + "|"]
+    for i, code in enumerate(CODES):
+        rows.append(f"| **{code}** | " + " | ".join(str(v) for v in cm[i]) + " |")
+    return "\n".join(rows)
+
+
+def plot_confusion(summary: dict, path: str | Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cm = np.asarray(summary["confusion"], dtype=float)
+    norm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    for i in range(NUM_CLASSES):
+        for j in range(NUM_CLASSES):
+            if cm[i, j]:
+                ax.text(j, i, f"{100 * norm[i, j]:.0f}", ha="center", va="center", fontsize=7,
+                        color="white" if norm[i, j] > 0.5 else "black")
+    ax.set_xticks(range(NUM_CLASSES), CODES)
+    ax.set_yticks(range(NUM_CLASSES), CODES)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_curves(epochs: list[dict], path: str | Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = [e["epoch"] for e in epochs]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    a.plot(x, [e["train_loss"] for e in epochs], label="train")
+    a.plot(x, [e["val_loss"] for e in epochs], label="validation")
+    a.set_xlabel("epoch")
+    a.set_ylabel("cross-entropy")
+    a.legend()
+    b.plot(x, [e["train_acc"] for e in epochs], label="train")
+    b.plot(x, [e["val_acc"] for e in epochs], label="validation")
+    b.set_xlabel("epoch")
+    b.set_ylabel("accuracy")
+    b.legend()
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

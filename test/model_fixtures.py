@@ -1,0 +1,23 @@
+"""Small real models for tests that exercise mechanics rather than accuracy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from fault_monitor.classifiers.dcnn import DCNN
+from fault_monitor.fusion import Fusion
+from fault_monitor.model_io import save_model
+from sim_joint.robot import JOINT_NAMES
+
+
+def write_untrained_model(path: Path, window: int = 256, mode: str = "two_channel", seed: int = 0) -> Path:
+    """A randomly initialised DCNN saved exactly like a trained one."""
+    torch.manual_seed(seed)
+    fusion = Fusion(mode=mode)
+    model = DCNN(window, fusion.channels)
+    save_model(model, path, {"architecture": "DCNN", "window": window, "channels": fusion.channels,
+                             "fusion": fusion.to_dict(), "joint_names": list(JOINT_NAMES), "protocol": "none",
+                             "metrics": {}})
+    return path
