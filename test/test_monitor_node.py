@@ -1,0 +1,234 @@
+"""The monitor node over real DDS: the /fault_label contract, /diagnostics, STALE, bad input, refusals."""
+
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from conftest import executable, wait_for
+from model_fixtures import write_untrained_model
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, level_int, status_values, time_ns, to_time
+from fault_monitor.monitor_node import MonitorNode
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import ArmSimulator, SimConfig
+
+MS = 1_000_000
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    return write_untrained_model(tmp_path_factory.mktemp("model") / "m.pt")
+
+
+class Harness:
+    """A monitor and a test node (publisher + listener) in one process, spun in a thread."""
+
+    def __init__(self, context, model_file, **params):
+        overrides = [Parameter("model_path", value=str(model_file))] + [Parameter(k, value=v) for k, v in params.items()]
+        self.monitor = MonitorNode(context=context, parameter_overrides=overrides)
+        self.node = Node("tester", context=context)
+        self.states = self.node.create_publisher(JointState, "joint_states", QOS)
+        self.commands = self.node.create_publisher(JointState, "joint_commands", QOS)
+        self.labels, self.diagnostics = [], []
+        self.node.create_subscription(DiagnosticArray, "fault_label", self.labels.append, QOS)
+        self.node.create_subscription(DiagnosticArray, "diagnostics", self.diagnostics.append, QOS)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.monitor)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+        wait_for(lambda: self.states.get_subscription_count() and self.commands.get_subscription_count(), 10)
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join()
+        self.monitor.destroy_node()
+        self.node.destroy_node()
+
+    def publish(self, stamp_ns, names, position, effort, reference, velocity=None):
+        msg = JointState(name=list(names), position=list(position), effort=list(effort),
+                         velocity=list(velocity) if velocity is not None else [])
+        msg.header.stamp = to_time(stamp_ns)
+        self.states.publish(msg)
+        if reference is not None:
+            cmd = JointState(name=list(names), position=list(reference))
+            cmd.header.stamp = to_time(stamp_ns)
+            self.commands.publish(cmd)
+
+    def latest_diagnostics(self, task):
+        for msg in reversed(self.diagnostics):
+            for status in msg.status:
+                if status.name == f"monitor: {task}":
+                    return status
+        return None
+
+
+@pytest.fixture
+def harness(rclpy_context, model_file):
+    h = Harness(rclpy_context, model_file, stale_timeout=0.3)
+    yield h
+    h.close()
+
+
+@pytest.fixture(scope="module")
+def streams():
+    return ArmSimulator(SimConfig(seed=8)).run(2000)
+
+
+def publish_run(h, s, start_ns, rows, pace=0.0005, mutate=None):
+    for k in rows:
+        args = [start_ns + k * MS, JOINT_NAMES, s["q_sensor"][k], s["tau_meas"][k], s["q_ref"][k]]
+        if mutate:
+            args = mutate(k, args)
+            if args is None:
+                continue
+        h.publish(*args)
+        time.sleep(pace)
+
+
+def test_fault_label_contract_and_stale(harness, streams):
+    start = 5_000 * 1_000 * MS
+    publish_run(harness, streams, start, range(800))
+    assert wait_for(lambda: any(level_int(m.status[0].level) in (0, 1, 2) and status_values(m.status[0])["raw_label"]
+                                for m in harness.labels), 10)
+    msg = [m for m in harness.labels if status_values(m.status[0])["raw_label"]][-1]
+    assert [s.name for s in msg.status] == list(JOINT_NAMES)
+    assert all(s.hardware_id == "aubo_i3" for s in msg.status)
+    stamp = time_ns(msg.header.stamp)
+    assert (stamp - start) % (50 * MS) == 0  # sensor time of the window's last sample, on a hop boundary
+    for status in msg.status:
+        values = status_values(status)
+        assert tuple(values) == FAULT_LABEL_KEYS
+        assert level_int(status.level) in (0, 1, 2)
+        assert values["window_end"] == f"{stamp // 10**9}.{stamp % 10**9:09d}"
+        probabilities = [float(values[f"p_F{i}"]) for i in range(1, 11)]
+        assert sum(probabilities) == pytest.approx(1.0, abs=2e-3)
+        assert float(values["latency_ms"]) >= 0
+    # the stream stops: every joint goes STALE within the timeout
+    n = len(harness.labels)
+    assert wait_for(lambda: any(all(level_int(s.level) == 3 for s in m.status) for m in harness.labels[n:]), 5)
+
+
+def test_diagnostics_follow_diagnostic_updater_conventions(harness, streams):
+    publish_run(harness, streams, 7_000 * 1_000 * MS, range(1500))
+    assert wait_for(lambda: harness.latest_diagnostics("inference") is not None, 5)
+    time.sleep(1.1)
+    names = {s.name for m in harness.diagnostics for s in m.status}
+    for task in ("input joint_states", "input joint_commands", "buffers", "inference",
+                 *(f"joint {j}" for j in JOINT_NAMES)):
+        assert f"monitor: {task}" in names
+    assert all(s.hardware_id == "aubo_i3" for m in harness.diagnostics for s in m.status)
+    inference = status_values(harness.latest_diagnostics("inference"))
+    assert inference["model_id"].startswith("dcnn-")
+    assert float(inference["latency_ms_p99"]) > 0
+
+
+def test_every_bad_input_is_counted_and_the_node_keeps_going(harness, streams):
+    start = 9_000 * 1_000 * MS
+
+    def corrupt(k, args):
+        stamp, names, pos, eff, ref = args
+        pos, eff = pos.copy(), eff.copy()
+        if k == 300:
+            pos[2] = np.nan                          # non-finite value
+        elif k == 310:
+            eff = eff[:4]                            # array length differs from name
+        elif k == 320:
+            stamp = 0                                # zero stamp
+        elif k == 330:
+            names = list(names[:5]) + ["gripper"]    # unknown and missing joint
+        elif k == 340:
+            stamp = start + 335 * MS                 # duplicate stamp
+        elif 350 <= k < 360:
+            return None                              # a gap of 10 samples
+        return [stamp, names, pos, eff, ref]
+
+    publish_run(harness, streams, start, range(700), mutate=corrupt)
+    time.sleep(1.3)
+    values = status_values(harness.latest_diagnostics("input joint_states"))
+    assert int(values["rejected_non_finite"]) == 1
+    assert int(values["rejected_length_mismatch"]) == 1
+    assert int(values["rejected_zero_stamp"]) == 1
+    assert int(values["unknown_joint_messages"]) >= 1 and int(values["missing_joint_messages"]) >= 1
+    assert int(values["rejected_duplicate_stamp"]) == 1
+    assert int(values["gaps"]) >= 1 and int(values["dropped_samples"]) >= 10
+    # still alive and labelling after all of it
+    n = len(harness.labels)
+    publish_run(harness, streams, start, range(700, 1000))
+    assert wait_for(lambda: len(harness.labels) > n, 5)
+
+
+def test_time_going_backwards_resets_once_and_recovers(harness, streams):
+    publish_run(harness, streams, 11_000 * 1_000 * MS, range(400))
+    publish_run(harness, streams, 1_000 * 1_000 * MS, range(400, 800))  # a restarted simulator
+    assert wait_for(lambda: harness.monitor.pipeline.time_resets == 1, 5)
+    assert harness.monitor.pipeline.buffer_fill()[0] > 0.5
+
+
+def test_without_joint_commands_no_fault_claims(harness, streams):
+    start = 13_000 * 1_000 * MS
+    for k in range(500):
+        harness.publish(start + k * MS, JOINT_NAMES, streams["q_sensor"][k], streams["tau_meas"][k], None)
+        time.sleep(0.0005)
+    assert wait_for(lambda: harness.labels and harness.labels[-1].status[0].message.startswith("no reference"), 5)
+    last = harness.labels[-1]
+    assert all(level_int(s.level) == 1 and status_values(s)["label"] == "" for s in last.status)
+
+
+def test_parameters_are_validated_on_set(harness):
+    monitor = harness.monitor
+    assert not monitor.set_parameters([Parameter("hop_ms", value=0)])[0].successful
+    assert not monitor.set_parameters([Parameter("confidence_threshold", value=1.5)])[0].successful
+    assert monitor.set_parameters([Parameter("debounce", value=5)])[0].successful
+    assert monitor.pipeline.config.debounce == 5
+    result = monitor.set_parameters([Parameter("model_path", value="/tmp/x.pt")])[0]
+    assert not result.successful  # read-only
+
+
+def run_monitor(args, env):
+    return subprocess.run([executable("monitor"), "--ros-args", *args], env=env, capture_output=True, text=True,
+                          timeout=60)
+
+
+def test_refuses_to_start_without_a_usable_model(tmp_path, ros_env, model_file):
+    missing = run_monitor(["-p", f"model_path:={tmp_path}/none.pt"], ros_env)
+    assert missing.returncode == 2 and "none.pt: model file not found" in missing.stderr
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(model_file.read_bytes()[:1000])
+    (tmp_path / "corrupt.json").write_text(model_file.with_suffix(".json").read_text())
+    bad = run_monitor(["-p", f"model_path:={corrupt}"], ros_env)
+    assert bad.returncode == 2 and "corrupt.pt: truncated or corrupted" in bad.stderr
+    mismatched = tmp_path / "mismatch.pt"
+    mismatched.write_bytes(model_file.read_bytes())
+    meta = model_file.with_suffix(".json").read_text().replace('"F10 healthy"', '"F10 fine"')
+    (tmp_path / "mismatch.json").write_text(meta)
+    other = run_monitor(["-p", f"model_path:={mismatched}"], ros_env)
+    assert other.returncode == 2 and "another label set" in other.stderr
+    for result in (missing, bad, other):
+        assert "Traceback" not in result.stderr
+
+
+def test_bad_parameter_at_startup_is_refused(ros_env, model_file):
+    result = run_monitor(["-p", f"model_path:={model_file}", "-p", "hop_ms:=0"], ros_env)
+    assert result.returncode == 2 and "hop_ms" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_help():
+    result = subprocess.run([executable("monitor"), "--help"], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 0 and "confidence_threshold" in result.stdout
