@@ -33,7 +33,7 @@ def predict(model: LoadedModel, windows: WindowSet, batch: int = 512) -> np.ndar
 
 def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64) -> tuple[dict, WindowSet, np.ndarray]:
     dataset = Dataset(data)
-    windows = build_windows(dataset, model.window, hop, model.fusion)
+    windows = build_windows(dataset, model.window, hop, model.fusion, context=model.context)
     if split != "all":
         windows = windows.of_split(split)
     if not len(windows):

@@ -23,6 +23,7 @@ import torch
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.fusion import Fusion
 from fault_monitor.labels import NUM_CLASSES, label_set_signature
+from fault_monitor.model_input import input_channels
 from fault_monitor.resources import share_path
 
 FORMAT = "fault_monitor.model/1"
@@ -61,6 +62,10 @@ class LoadedModel:
     @property
     def fusion(self) -> Fusion:
         return Fusion.from_dict(self.meta["fusion"])
+
+    @property
+    def context(self) -> bool:
+        return bool(self.meta.get("context", False))
 
     @property
     def model_id(self) -> str:
@@ -120,8 +125,11 @@ def load_model(path: str | Path | None = None, expect_window: int | None = None,
         raise ModelLoadError(f"{meta_path}: invalid fusion entry ({exc})") from None
     if expect_fusion is not None and fusion != expect_fusion:
         raise ModelLoadError(f"{meta_path}: fusion {fusion} differs from the expected {expect_fusion}")
-    if fusion.channels != int(meta["channels"]):
-        raise ModelLoadError(f"{meta_path}: {meta['channels']} input channels but fusion mode {fusion.mode!r}")
+    joints = len(meta.get("joint_names") or fusion.a)
+    expected_channels = input_channels(fusion.channels, joints, bool(meta.get("context", False)))
+    if expected_channels != int(meta["channels"]):
+        raise ModelLoadError(f"{meta_path}: {meta['channels']} input channels, but fusion mode {fusion.mode!r} with "
+                             f"context={bool(meta.get('context', False))} over {joints} joints needs {expected_channels}")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:

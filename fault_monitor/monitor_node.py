@@ -71,6 +71,8 @@ PARAMETERS = [
     ParamSpec("stale_timeout", 0.5, "seconds without /joint_states before every joint is STALE", positive),
     ParamSpec("robot_name", "aubo_i3", "hardware_id of every status"),
     ParamSpec("diagnostics_period", 1.0, "seconds between /diagnostics messages", positive, read_only=True),
+    ParamSpec("executor", "events", "'events' (rclpy.experimental.EventsExecutor, measured cheaper) or 'single'",
+              lambda v: None if v in ("events", "single") else f"must be 'events' or 'single', got {v!r}", True),
 ]
 RUNTIME = {"hop_ms": "hop", "debounce": "debounce", "confidence_threshold": "confidence_threshold",
            "stale_timeout": "stale_timeout_s"}
@@ -115,21 +117,24 @@ class MonitorNode(Node):
                                f"(N1 = {model.window}, hop {config.hop} ms, debounce {config.debounce})")
 
     # -- inputs ------------------------------------------------------------------------
+    # Messages are queued and written in small blocks: a flush happens when a message may
+    # complete a window (so no latency is added) or after 25 messages.
     def _on_joint_states(self, msg: JointState) -> None:
-        self.pipeline.push_message("joint_states", time_ns(msg.header.stamp), msg.name, (msg.position, msg.effort),
-                                   time.perf_counter_ns())
-        self._publish_due()
+        if self.pipeline.enqueue("joint_states", time_ns(msg.header.stamp), msg.name, (msg.position, msg.effort),
+                                 time.perf_counter_ns()):
+            self._flush()
 
     def _on_joint_commands(self, msg: JointState) -> None:
-        self.pipeline.push_message("joint_commands", time_ns(msg.header.stamp), msg.name, (msg.position,),
-                                   time.perf_counter_ns())
-        self._publish_due()
+        if self.pipeline.enqueue("joint_commands", time_ns(msg.header.stamp), msg.name, (msg.position,),
+                                 time.perf_counter_ns()):
+            self._flush()
 
-    def _publish_due(self) -> None:
+    def _flush(self) -> None:
+        results = self.pipeline.flush()
         if self.pipeline.time_resets > self._resets_logged:
             self._resets_logged = self.pipeline.time_resets
             self.get_logger().warn("sensor time jumped backwards (source restarted?): buffers reset")
-        for stamp, verdicts in self.pipeline.process():
+        for stamp, verdicts in results:
             self._publish_labels(stamp, verdicts)
 
     def _publish_labels(self, stamp_ns: int, verdicts: list[JointVerdict]) -> None:
@@ -142,6 +147,7 @@ class MonitorNode(Node):
 
     # -- timers ------------------------------------------------------------------------
     def _on_stale_check(self) -> None:
+        self._flush()  # a stream that stopped mid-queue still gets written
         verdicts = self.pipeline.stale_verdicts(time.perf_counter_ns())
         if verdicts is not None:
             self._publish_labels(verdicts[0].window_end_ns, verdicts)
@@ -169,8 +175,12 @@ class MonitorNode(Node):
         return SetParametersResult(successful=True)
 
 
-def make_executor(context=None):
-    """EventsExecutor: measured 2.4x cheaper than SingleThreadedExecutor on 2 x 1 kHz (README)."""
+def make_executor(kind: str = "events", context=None):
+    """EventsExecutor by default: it costs the monitor far less CPU on 2 x 1 kHz (README, bench_monitor)."""
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
     return EventsExecutor(context=context)
@@ -182,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     try:
         node = MonitorNode()
-        executor = make_executor()
+        executor = make_executor(str(node.get_parameter("executor").value))
         executor.add_node(node)
         executor.spin()
     except StartupError as exc:

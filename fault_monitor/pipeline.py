@@ -25,6 +25,7 @@ import torch
 
 from fault_monitor.fusion import fuse
 from fault_monitor.labels import LABELS, FaultLabel
+from fault_monitor.model_input import classifier_input
 from fault_monitor.model_io import LoadedModel
 from fault_monitor.verdict import JointVerdict, State
 
@@ -112,15 +113,18 @@ class MonitorPipeline:
         self.inference_ms: list[float] = []
         self.latency_ms: list[float] = []
         self._column_cache: dict[tuple[str, ...], np.ndarray] = {}
+        self._pending: list[tuple[int, list[JointVerdict]]] = []  # classified inside a long push_block
+        self._queued: dict[str, tuple[list, list]] = {s: ([], []) for s in STREAMS}
+        self.queue_limit = 25
         self.reset()
 
     # -- state -----------------------------------------------------------------------
     def reset(self) -> None:
         """Empty every buffer and forget every label (a restart of the data source)."""
         j, c = len(self.joints), self.capacity
-        self.position = np.zeros((c, j))
-        self.torque = np.zeros((c, j))
-        self.reference = np.zeros((c, j))
+        self.position = np.full((c, j), np.nan)
+        self.torque = np.full((c, j), np.nan)
+        self.reference = np.full((c, j), np.nan)
         self.state_index = np.full((c, j), -1, dtype=np.int64)
         self.command_index = np.full((c, j), -1, dtype=np.int64)
         self.state_arrival = np.zeros(c, dtype=np.int64)
@@ -143,115 +147,166 @@ class MonitorPipeline:
             counters.unknown_joint_messages += 1
         return cols
 
-    def push_message(self, stream: str, stamp_ns: int, names: Sequence[str], values: Sequence[Sequence[float]],
-                     arrival_ns: int) -> bool:
-        """One JointState: `values` = (position, effort) for states, (position,) for commands.
+    def enqueue(self, stream: str, stamp_ns: int, names: Sequence[str], values: Sequence[Sequence[float]],
+                arrival_ns: int) -> bool:
+        """Queue one message (the node's 1 kHz callbacks stay cheap); True when `flush` is due:
+        the message may complete a window, or the queue holds `queue_limit` messages."""
+        queue = self._queued[stream]
+        queue[0].append((stamp_ns, names, values))
+        queue[1].append(arrival_ns)
+        index = (stamp_ns + SAMPLE_PERIOD_NS // 2) // SAMPLE_PERIOD_NS
+        return index >= self.next_boundary or len(queue[0]) >= self.queue_limit
 
-        Validates and counts every problem; returns whether any sample was written."""
+    def flush(self) -> list[tuple[int, list[JointVerdict]]]:
+        """Write every queued message, then classify what became due (see `process`)."""
+        for stream, (messages, arrivals) in self._queued.items():
+            if messages:
+                self.push_messages(stream, messages, arrivals)
+                self._queued[stream] = ([], [])
+        return self.process()
+
+    def push_message(self, stream: str, stamp_ns: int, names: Sequence[str], values: Sequence[Sequence[float]],
+                     arrival_ns: int) -> int:
+        """One JointState: `values` = (position, effort) for states, (position,) for commands."""
+        return self.push_messages(stream, [(stamp_ns, names, values)], [arrival_ns])
+
+    def push_messages(self, stream: str, messages: list[tuple[int, Sequence[str], Sequence[Sequence[float]]]],
+                      arrivals: list[int]) -> int:
+        """Messages (stamp_ns, names, values) as they arrived; validates and counts every problem.
+
+        Consecutive messages with the same joint names are written as one block.
+        Returns the number of (sample, joint) values written."""
         counters = self.counters[stream]
-        counters.messages += 1
-        if stamp_ns <= 0:
-            counters.rejected["zero_stamp"] += 1
-            return False
-        n = len(names)
-        for field_name, column in zip(("position", "effort"), values):
-            if len(column) == 0:
-                counters.rejected[f"missing_{field_name}"] += 1
-                return False
-            if len(column) != n:
-                counters.rejected["length_mismatch"] += 1
-                return False
-        arrays = [np.asarray(v, dtype=np.float64)[None, :] for v in values]
-        return self.push_block(stream, np.array([stamp_ns], dtype=np.int64), tuple(names), arrays, arrival_ns,
-                               count_message=False) > 0
+        written = 0
+        run: list[int] = []
+        run_names: tuple[str, ...] | None = None
+
+        def flush() -> int:
+            if not run:
+                return 0
+            stamps = np.fromiter((messages[i][0] for i in run), dtype=np.int64, count=len(run))
+            columns = [np.array([messages[i][2][f] for i in run], dtype=np.float64)
+                       for f in range(len(messages[run[0]][2]))]
+            return self.push_block(stream, stamps, run_names, columns, np.asarray([arrivals[i] for i in run]))
+
+        for i, (stamp, names, values) in enumerate(messages):
+            n = len(names)
+            problem = None
+            for field_name, column in zip(("position", "effort"), values):
+                if len(column) == 0:
+                    problem = f"missing_{field_name}"
+                    break
+                if len(column) != n:
+                    problem = "length_mismatch"
+                    break
+            if problem:
+                counters.messages += 1
+                counters.rejected[problem] += 1
+                continue
+            key = tuple(names)
+            if key != run_names:
+                written += flush()
+                run, run_names = [], key
+            run.append(i)
+        return written + flush()
 
     def push_block(self, stream: str, stamps_ns: np.ndarray, names: tuple[str, ...], arrays: list[np.ndarray],
-                   arrival_ns: int | np.ndarray, count_message: bool = True) -> int:
-        """Rows of messages that share one joint-name list (replay's bulk path).
-
-        arrays: [(N, M) position, (N, M) effort] for states, [(N, M) position] for commands.
-        Returns the number of (sample, joint) values written."""
+                   arrival_ns: int | np.ndarray) -> int:
+        """Rows of messages that share one joint-name list (replay's bulk path; also what
+        push_messages ends in). arrays: [(N, M) position, (N, M) effort] for states,
+        [(N, M) position] for commands. Returns the (sample, joint) values written."""
         if stream not in STREAMS:
             raise ValueError(f"unknown stream {stream!r}")
-        counters = self.counters[stream]
         n_rows = int(stamps_ns.shape[0])
-        if n_rows > self.max_block:
+        arrival = np.broadcast_to(np.asarray(arrival_ns, dtype=np.int64), (n_rows,))
+        if n_rows > self.max_block:  # keep every due window inside the ring buffer
             written = 0
             for s in range(0, n_rows, self.max_block):
                 part = slice(s, s + self.max_block)
-                arr = arrival_ns if np.isscalar(arrival_ns) else np.asarray(arrival_ns)[part]
-                written += self.push_block(stream, stamps_ns[part], names, [a[part] for a in arrays], arr,
-                                           count_message)
-                self._classify_due()
+                written += self.push_block(stream, stamps_ns[part], names, [a[part] for a in arrays], arrival[part])
+                self._pending.extend(self._classify_due())
             return written
-        if count_message:
-            counters.messages += n_rows
-        arrival = np.broadcast_to(np.asarray(arrival_ns, dtype=np.int64), (n_rows,))
-        if counters.first_arrival_ns == 0 and n_rows:
+        counters = self.counters[stream]
+        counters.messages += n_rows
+        if not n_rows:
+            return 0
+        if counters.first_arrival_ns == 0:
             counters.first_arrival_ns = int(arrival[0])
-        if n_rows:
-            counters.last_arrival_ns = int(arrival[-1])
+        counters.last_arrival_ns = int(arrival[-1])
         cols = self._columns(names, counters)
-        written = 0
-        for r in range(n_rows):
-            stamp = int(stamps_ns[r])
-            if stamp <= 0:
-                counters.rejected["zero_stamp"] += 1
-                continue
-            index = (stamp + SAMPLE_PERIOD_NS // 2) // SAMPLE_PERIOD_NS
-            written += self._write(stream, index, cols, [a[r] for a in arrays], int(arrival[r]), counters)
-        return written
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        valid = stamps > 0
+        counters.rejected["zero_stamp"] += int((~valid).sum())
+        index = (stamps[valid] + SAMPLE_PERIOD_NS // 2) // SAMPLE_PERIOD_NS
+        return self._write_rows(stream, index, cols, [a[valid] for a in arrays], arrival[valid], counters)
 
-    def _write(self, stream: str, index: int, cols: np.ndarray, rows: list[np.ndarray], arrival: int,
-               counters: StreamCounters) -> int:
+    def _write_rows(self, stream: str, index: np.ndarray, cols: np.ndarray, rows: list[np.ndarray],
+                    arrival: np.ndarray, counters: StreamCounters) -> int:
+        if not index.size:
+            return 0
+        # A source restart: a sample far behind the newest one seen. Write what came before
+        # it, reset, and go on with the new time base.
+        newest = max(self.last_state, self.last_command)
+        before = np.maximum.accumulate(np.concatenate(([newest], index)))[:-1]
+        restart = (before >= 0) & (index < before - self.config.reset_after_s * 1000)
+        if restart.any():
+            r = int(np.argmax(restart))
+            written = self._write_rows(stream, index[:r], cols, [a[:r] for a in rows], arrival[:r], counters)
+            self.time_resets += 1
+            self.reset()
+            return written + self._write_rows(stream, index[r:], cols, [a[r:] for a in rows], arrival[r:], counters)
         is_state = stream == "joint_states"
         last = self.last_state if is_state else self.last_command
-        newest = max(self.last_state, self.last_command)
-        if newest >= 0 and index < newest - self.config.reset_after_s * 1000:
-            self.time_resets += 1  # the source restarted: old samples mean nothing now
-            self.reset()
-            last = -1
-        elif last >= 0 and index <= last - (self.capacity - self.window):
-            counters.rejected["too_old"] += 1
-            return 0
-        if self.next_boundary < 0:  # the first hop boundary after the first sample ever seen
-            self.next_boundary = (index // self.config.hop + 1) * self.config.hop
-        slot = index % self.capacity
         store = self.state_index if is_state else self.command_index
-        present = cols >= 0
-        if (store[slot, present] == index).all() and present.any():
-            counters.rejected["duplicate_stamp"] += 1
+        previous = np.maximum.accumulate(np.concatenate(([last], index)))[:-1]  # highest index before each row
+        seen = previous >= 0
+        too_old = seen & (index <= previous - (self.capacity - self.window))
+        present = np.flatnonzero(cols >= 0)
+        slots = index % self.capacity
+        _, first = np.unique(index, return_index=True)
+        repeated = np.ones(index.size, dtype=bool)
+        repeated[first] = False
+        already = (store[slots][:, present] == index[:, None]).all(axis=1) if present.size else np.zeros_like(repeated)
+        duplicate = (repeated | already) & ~too_old
+        keep = ~too_old & ~duplicate
+        counters.rejected["too_old"] += int(too_old.sum())
+        counters.rejected["duplicate_stamp"] += int(duplicate.sum())
+        if not keep.any():
             return 0
-        values = [np.where(present, row[np.maximum(cols, 0)], np.nan) for row in rows]
-        finite = present & np.logical_and.reduce([np.isfinite(v) for v in values])
-        if (present & ~finite).any():
-            counters.rejected["non_finite"] += 1
-        if last >= 0:
-            if index < last:
-                counters.out_of_order += 1
-            elif index > last + 1:
-                counters.gaps += 1
-                counters.dropped_samples += index - last - 1
-        # Overwrite the slot's old sample for every joint; only finite values count as present.
-        store[slot] = np.where(finite, index, -1)
+        index, slots, arrival, previous, seen = index[keep], slots[keep], arrival[keep], previous[keep], seen[keep]
+        values = [a[keep][:, cols[present]] for a in rows]                      # (K, P) per field
+        finite = np.logical_and.reduce([np.isfinite(v) for v in values])        # (K, P)
+        counters.rejected["non_finite"] += int((~finite.all(axis=1)).sum())
+        counters.out_of_order += int((seen & (index < previous)).sum())
+        jump = seen & (index > previous + 1)
+        counters.gaps += int(jump.sum())
+        counters.dropped_samples += int((index - previous - 1)[jump].sum())
+        if self.next_boundary < 0:  # the first hop boundary after the first sample ever seen
+            self.next_boundary = (int(index[0]) // self.config.hop + 1) * self.config.hop
+        # Only this message's joints are touched: another message may carry the others.
+        store[slots[:, None], present[None, :]] = np.where(finite, index[:, None], -1)
         if is_state:
-            self.position[slot] = values[0]
-            self.torque[slot] = values[1]
-            self.state_arrival[slot] = arrival
-            self.last_state = max(self.last_state, index)
+            self.position[slots[:, None], present[None, :]] = values[0]
+            self.torque[slots[:, None], present[None, :]] = values[1]
+            self.state_arrival[slots] = arrival
+            self.last_state = max(self.last_state, int(index.max()))
         else:
-            self.reference[slot] = values[0]
-            self.command_arrival[slot] = arrival
-            self.last_command = max(self.last_command, index)
-        counters.samples += int(finite.sum())
-        return int(finite.sum())
+            self.reference[slots[:, None], present[None, :]] = values[0]
+            self.command_arrival[slots] = arrival
+            self.last_command = max(self.last_command, int(index.max()))
+        written = int(finite.sum())
+        counters.samples += written
+        return written
 
     # -- classification --------------------------------------------------------------
     def process(self) -> list[tuple[int, list[JointVerdict]]]:
         """Classify every hop boundary that both streams have passed.
 
-        Returns (stamp_ns of the window's last sample, one verdict per joint) per boundary."""
-        return self._classify_due()
+        Returns (stamp_ns of the window's last sample, one verdict per joint) per boundary,
+        in order, including those classified while a long block was being pushed."""
+        results = self._pending + self._classify_due()
+        self._pending = []
+        return results
 
     def _has_reference(self) -> bool:
         lag = self.last_state - self.last_command
@@ -282,6 +337,8 @@ class MonitorPipeline:
             expected = (b + offsets)[:, None]
             slots = (b + offsets) % self.capacity
             complete[i] = ((self.state_index[slots] == expected) & (self.command_index[slots] == expected)).all(0)
+        if self.model.context:  # the classifier reads every joint: all must be complete
+            complete &= complete.all(axis=1, keepdims=True)
         picks = np.argwhere(complete)
         probabilities = np.empty((len(picks), len(LABELS)), dtype=np.float32)
         if len(picks):
@@ -290,7 +347,7 @@ class MonitorPipeline:
             # (B, J, N1) per stream -> fuse, the function training used -> (B, J, C, N1)
             fused = fuse(self.position[slots].transpose(0, 2, 1), self.reference[slots].transpose(0, 2, 1),
                          self.torque[slots].transpose(0, 2, 1), self.fusion)
-            x = fused[np.searchsorted(due, picks[:, 0]), picks[:, 1]]  # complete windows only
+            x = classifier_input(fused[np.searchsorted(due, picks[:, 0])], picks[:, 1], self.model.context)
             start = self.clock_ns()
             for s in range(0, len(x), 512):
                 probabilities[s: s + 512] = self.model.predict_proba(x[s: s + 512])

@@ -33,22 +33,23 @@ DEFAULT_HOP = 64
 
 
 def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = DEFAULT_HOP,
-               mode: str = "two_channel", config: TrainConfig = TrainConfig(), command: str = "") -> dict:
+               mode: str = "two_channel", context: bool = True, config: TrainConfig = TrainConfig(),
+               command: str = "") -> dict:
     """Train, score on the test split, save; returns the metadata written."""
     dataset = Dataset(data)
     fusion = Fusion(mode=mode)
-    windows = build_windows(dataset, window, hop, fusion, split_seed=config.seed)
+    windows = build_windows(dataset, window, hop, fusion, split_seed=config.seed, context=context)
     train, val, test = windows.of_split("train"), windows.of_split("val"), windows.of_split("test")
     if not len(train) or not len(val):
         raise DatasetError(f"{data}: needs training and validation windows (have {len(train)} and {len(val)})")
-    model = DCNN(window, fusion.channels, NUM_CLASSES)
+    model = DCNN(window, train.channels, NUM_CLASSES)
     centre, scale = normalisation(train, seed=config.seed)
     model.set_normalisation(torch.from_numpy(centre), torch.from_numpy(scale))
     history = fit(model, train, val, config)
     test_summary = summarize(test.label, predict_logits(model, test).argmax(1)) if len(test) else None
     joint_names = dataset.header.get("joint_names", [])
     meta = {
-        "architecture": "DCNN", "window": window, "channels": fusion.channels, "hop_train": hop,
+        "architecture": "DCNN", "window": window, "channels": train.channels, "context": context, "hop_train": hop,
         "sample_rate_hz": 1000, "joint_names": joint_names, "fusion": fusion.to_dict(),
         "normalisation": {"centre": centre.tolist(), "scale": scale.tolist(), "kind": "median/MAD, then asinh",
                           "computed_on": f"{min(len(train), 4000)} training windows"},
@@ -67,7 +68,7 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     }
     meta = save_model(model, out, meta)
     plot_curves(history.epochs, out.with_name(out.stem + "_training.png"),
-                f"DCNN N1={window} {mode} on {dataset.protocol} (seed {config.seed})")
+                f"DCNN N1={window} {mode}{' + context' if context else ''} on {dataset.protocol} (seed {config.seed})")
     return meta
 
 
@@ -79,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=int, default=DEFAULT_WINDOW, help="N1, a multiple of 256")
     parser.add_argument("--hop", type=int, default=DEFAULT_HOP, help="samples between training windows")
     parser.add_argument("--mode", choices=MODES, default="two_channel", help="Eq. 12 input variant")
+    parser.add_argument("--context", action=argparse.BooleanOptionalAction, default=True,
+                        help="classify each joint with every joint's signals in view (model_input.py)")
     defaults = TrainConfig()
     for name, value in defaults.to_dict().items():
         if name == "progress":
@@ -89,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--window must be a positive multiple of 256, got {args.window}")
     config = TrainConfig(**{k: getattr(args, k) for k in defaults.to_dict() if k != "progress"})
     try:
-        meta = train_dcnn(args.data, args.out, args.window, args.hop, args.mode, config,
+        meta = train_dcnn(args.data, args.out, args.window, args.hop, args.mode, args.context, config,
                           command="train " + " ".join(sys.argv[1:] if argv is None else argv))
     except (DatasetError, FloatingPointError, ValueError) as exc:
         print(f"train: {exc}", file=sys.stderr)

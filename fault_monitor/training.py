@@ -156,4 +156,8 @@ def normalisation(train: WindowSet, sample: int = 4000, seed: int = 0, robust: b
         scale = 1.4826 * np.median(np.abs(x - centre[:, None]), axis=1)
     else:
         centre, scale = x.mean(axis=1), x.std(axis=1)
-    return centre.astype(np.float32), np.maximum(scale, 1e-9).astype(np.float32)
+    scale = np.maximum(scale, 1e-9)
+    if train.context:  # the one-hot target channels pass through unchanged
+        joints = train.signals.shape[1]
+        centre[-joints:], scale[-joints:] = 0.0, 1.0
+    return centre.astype(np.float32), scale.astype(np.float32)

@@ -3,9 +3,9 @@
 Sensor:   y = lambda * q + f_b        (the controller and /joint_states see y)
 Actuator: tau = rho * tau_cmd + f_a   (the arm receives tau; the torque sensor measures it)
 
-Severity ranges (chosen, documented in README "Fault model"): gain errors of 3-20 % on
-the sensor and 5-40 % on the actuator, sensor offsets of 0.5-2 degrees, actuator offsets
-of 2-6 % of the joint's torque limit, each with a random sign. A sensor malfunction is
+Severity ranges (chosen, documented in README "Fault model"): gain errors of 5-25 % on
+the sensor and 10-50 % on the actuator, sensor offsets of 1-3 degrees, actuator offsets
+of 2-6 % of the joint's torque limit, each offset with a random sign. A sensor malfunction is
 lambda = 0 with f_b = the last good reading (the encoder freezes); an actuator
 malfunction is rho = 0, f_a = 0 (the joint goes limp).
 """
@@ -19,15 +19,16 @@ import numpy as np
 
 from fault_monitor.labels import FaultKind, FaultLabel, HEALTHY, get_label, label_for_kinds
 
-SENSOR_GAIN_RANGE = (0.80, 0.97)
-SENSOR_OFFSET_RANGE_RAD = (math.radians(0.5), math.radians(2.0))
-ACTUATOR_GAIN_RANGE = (0.60, 0.95)
+SENSOR_GAIN_RANGE = (0.75, 0.95)
+SENSOR_OFFSET_RANGE_RAD = (math.radians(1.0), math.radians(3.0))
+ACTUATOR_GAIN_RANGE = (0.50, 0.90)
 ACTUATOR_OFFSET_RANGE_FRACTION = (0.02, 0.06)  # of the joint's torque limit
 
-# The paper protocol's fixed table (the seed's Tables 1-3 are not available to us).
-NOMINAL_SENSOR_GAIN = 0.90
-NOMINAL_SENSOR_OFFSET_RAD = math.radians(1.0)
-NOMINAL_ACTUATOR_GAIN = 0.80
+# The paper protocol's fixed table (the seed's Tables 1-3 are not available to us): the
+# middle of each range.
+NOMINAL_SENSOR_GAIN = 0.85
+NOMINAL_SENSOR_OFFSET_RAD = math.radians(2.0)
+NOMINAL_ACTUATOR_GAIN = 0.70
 NOMINAL_ACTUATOR_OFFSET_FRACTION = 0.04
 
 

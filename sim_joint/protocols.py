@@ -105,8 +105,8 @@ def paper_episodes(seed: int) -> list[EpisodeSpec]:
 
 def random_trajectory(rng: np.random.Generator) -> SineTrajectory:
     """Random sinusoid per joint within 80 % of the velocity and acceleration limits."""
-    amplitude = rng.uniform(0.05, 0.5, NUM_JOINTS)
-    frequency = rng.uniform(0.1, 0.6, NUM_JOINTS)
+    amplitude = rng.uniform(0.1, 0.5, NUM_JOINTS)
+    frequency = rng.uniform(0.15, 0.6, NUM_JOINTS)
     w = 2 * np.pi * frequency
     amplitude = np.minimum(amplitude, 0.8 * _VELOCITY_LIMIT / w)
     amplitude = np.minimum(amplitude, 0.8 * ACCELERATION_LIMIT / w ** 2)

@@ -26,8 +26,10 @@ PAYLOAD_RADIUS = 0.03
 # drive on the i-series joint motors. It dominates the wrist's tiny link inertia, as on
 # real arms, and keeps the 0.1 ms integration well conditioned.
 ARMATURE = np.array([0.20, 0.20, 0.12, 0.03, 0.03, 0.03])
-# Viscous joint friction (N m s/rad): chosen, a few percent of rated torque at full speed.
-VISCOUS_FRICTION = np.array([2.0, 2.0, 1.5, 0.4, 0.4, 0.4])
+# Viscous joint friction (N m s/rad): chosen, of the order of a harmonic-drive joint's
+# (10-15 % of rated torque at full speed). The controller compensates its nominal value;
+# it is also what slows a joint whose actuator has failed (F7) as it falls.
+VISCOUS_FRICTION = np.array([8.0, 8.0, 6.0, 1.5, 1.5, 1.5])
 
 URDF_PATH = "models/aubo_i3.urdf"
 

@@ -6,7 +6,11 @@ Per 1 ms sample k (time t_k = k ms):
   2. the computed-torque controller, with the arm's model (payload included, as set on a
      real controller), sees only the sensors:
         tau_cmd = RNEA(y, yd, qdd_ref + Kp (q_ref - y) + Kd (qd_ref - yd)) + b_v yd,
-     saturated at the torque limit;
+     saturated at the torque limit; the drive then limits speed as servo drives do, from
+     its own motor encoder (healthy even when the link sensor fails): beyond the joint's
+     velocity limit it brakes, tau_cmd -= D (v - clip(v, -v_max, v_max)). A frozen
+     encoder (F3) therefore drives its joint to the stop at the speed limit, not at
+     whatever speed saturated torque reaches;
   3. the actuator delivers tau = sat(rho tau_cmd + f_a), held for the next 1 ms; the joint
      torque sensor measures tau + n_tau;
   4. ten 0.1 ms semi-implicit Euler steps of  qdd = ABA(q, v, tau - b_v v_k + tau_stop)
@@ -139,6 +143,8 @@ class ArmSimulator:
         w = 2 * np.pi * 200.0
         self._stop_k = inertia * w * w
         self._stop_c = inertia * 2 * 0.7 * w
+        # Drive speed limiter: removes half of a velocity excess per 1 ms sample.
+        self._brake = 0.5 * inertia / SAMPLE_PERIOD_S
 
     @property
     def time_s(self) -> float:
@@ -190,6 +196,7 @@ class ArmSimulator:
         res = self._resolution
         tau_limit, neg_limit, q_limit = self._tau_limit, -self._tau_limit, self._q_limit
         stop_band = q_limit - self._stop_margin
+        v_limit, neg_v_limit = self.robot.velocity_limit, -self.robot.velocity_limit
         friction = VISCOUS_FRICTION
         h = SAMPLE_PERIOD_S / SUBSTEPS
         y_o, yd_o, tm_o, tc_o = arrays["q_sensor"], arrays["v_sensor"], arrays["tau_meas"], arrays["tau_cmd"]
@@ -206,6 +213,8 @@ class ArmSimulator:
             yd = gain * (v + noise_v[c])
             # 2. controller
             tau_cmd = rnea(cmodel, cdata, y, yd, ff_acc[c] - (kp * y + kd * yd)) + friction * yd
+            if (np.abs(v) > v_limit).any():
+                tau_cmd -= self._brake * (v - np.minimum(np.maximum(v, neg_v_limit), v_limit))
             np.minimum(np.maximum(tau_cmd, neg_limit, out=tau_cmd), tau_limit, out=tau_cmd)
             # 3. actuator
             tau = faults.actuator_gain * tau_cmd + faults.actuator_offset

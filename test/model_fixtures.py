@@ -8,16 +8,19 @@ import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.fusion import Fusion
+from fault_monitor.model_input import input_channels
 from fault_monitor.model_io import save_model
 from sim_joint.robot import JOINT_NAMES
 
 
-def write_untrained_model(path: Path, window: int = 256, mode: str = "two_channel", seed: int = 0) -> Path:
+def write_untrained_model(path: Path, window: int = 256, mode: str = "two_channel", context: bool = False,
+                          seed: int = 0) -> Path:
     """A randomly initialised DCNN saved exactly like a trained one."""
     torch.manual_seed(seed)
     fusion = Fusion(mode=mode)
-    model = DCNN(window, fusion.channels)
-    save_model(model, path, {"architecture": "DCNN", "window": window, "channels": fusion.channels,
+    channels = input_channels(fusion.channels, len(JOINT_NAMES), context)
+    model = DCNN(window, channels)
+    save_model(model, path, {"architecture": "DCNN", "window": window, "channels": channels, "context": context,
                              "fusion": fusion.to_dict(), "joint_names": list(JOINT_NAMES), "protocol": "none",
                              "metrics": {}})
     return path

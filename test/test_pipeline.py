@@ -207,3 +207,43 @@ def test_config_is_validated(model):
         PipelineConfig(joints=("a", "a"))
     with pytest.raises(ValueError, match="confidence"):
         PipelineConfig(joints=("a",), confidence_threshold=2.0)
+
+
+def test_queued_messages_give_the_same_verdicts_as_direct_pushes(model, streams):
+    direct = feed(make(model), streams, range(700))
+    p = make(model)
+    queued = []
+    for k in range(700):
+        stamp = T0 + k * MS
+        if p.enqueue("joint_states", stamp, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 1):
+            queued.extend(p.flush())
+        if p.enqueue("joint_commands", stamp, JOINT_NAMES, (streams["q_ref"][k],), 1):
+            queued.extend(p.flush())
+    queued.extend(p.flush())
+    assert [s for s, _ in direct] == [s for s, _ in queued]
+    assert [[v.probabilities for v in vs] for _, vs in direct] == [[v.probabilities for v in vs] for _, vs in queued]
+
+
+def test_context_model_needs_every_joint_and_matches_block_processing(tmp_path, streams):
+    ctx = load_model(write_untrained_model(tmp_path / "ctx.pt", context=True))
+    assert ctx.context and ctx.module.in_channels == 18
+    p = make(ctx)
+    names = list(JOINT_NAMES[:5])  # wrist3 never arrives: no joint can be classified
+    results = feed(p, streams, range(500), names=names)
+    assert all(v.state is State.INSUFFICIENT_DATA for _, vs in results for v in vs)
+    a = feed(make(ctx), streams, range(600))
+    assert any(v.raw_label is not None for _, vs in a for v in vs)
+
+
+def test_messages_split_per_joint_group_are_merged_by_stamp(model, streams):
+    """Some drivers publish one JointState per joint group with the same stamp."""
+    p = make(model)
+    out = []
+    for k in range(600):
+        stamp = T0 + k * MS
+        for group in (slice(0, 3), slice(3, 6)):
+            p.push_message("joint_states", stamp, JOINT_NAMES[group],
+                           (streams["q_sensor"][k][group], streams["tau_meas"][k][group]), 1)
+        p.push_message("joint_commands", stamp, JOINT_NAMES, (streams["q_ref"][k],), 1)
+        out.extend(p.process())
+    assert out[-1][1][0].raw_label is not None and out[-1][1][5].raw_label is not None
