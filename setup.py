@@ -31,6 +31,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/models", glob("models/*.urdf") + glob("models/*.pt") + glob("models/*.json")),
         (f"share/{PACKAGE}/dashboards", glob("dashboards/*.json")),
+        (f"share/{PACKAGE}/bags/scenarios", glob("bags/scenarios/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

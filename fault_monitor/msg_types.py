@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import os
 import re
+import sys
 from functools import lru_cache
 from pathlib import Path
 
@@ -51,7 +52,8 @@ def type_name_of(msg_or_class) -> str:
 
 
 def _msg_file(package: str, name: str) -> Path:
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+    # ROS 2 from PyPI wheels installs its share/ into the Python prefix: look there last.
+    for prefix in [*os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep), sys.prefix]:
         if prefix:
             path = Path(prefix) / "share" / package / "msg" / f"{name}.msg"
             if path.is_file():

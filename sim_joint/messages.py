@@ -30,3 +30,27 @@ def truth_entries(names: list[str], faults: FaultState, since_ns: list[int]) -> 
 
 def truth_message(names: list[str], faults: FaultState, since_ns: list[int], robot: str, stamp_ns: int):
     return fault_truth_message(truth_entries(names, faults, since_ns), robot, stamp_ns)
+
+
+class TruthTracker:
+    """sim_joint's /fault_truth rule, shared by the live node and generate_bags: a message
+    whenever a joint's label changes (its `since` becomes that stamp) and every `period`
+    samples; `force` also sends one (a new severity of the same label)."""
+
+    def __init__(self, names: list[str], robot: str, period_samples: int, epoch_ns: int = 0) -> None:
+        self.names = names
+        self.robot = robot
+        self.period = period_samples
+        self.since_ns = [epoch_ns] * len(names)
+        self._labels: list = [None] * len(names)
+
+    def update(self, faults: FaultState, k: int, stamp_ns: int, force: bool = False):
+        labels = list(faults.labels)
+        changed = labels != self._labels
+        for j, label in enumerate(labels):
+            if label is not self._labels[j]:
+                self.since_ns[j] = stamp_ns
+        self._labels = labels
+        if changed or force or k % self.period == 0:
+            return truth_message(self.names, faults, self.since_ns, self.robot, stamp_ns)
+        return None

@@ -28,7 +28,7 @@ from sensor_msgs.msg import JointState
 
 from fault_monitor.ros_params import ParamSpec, declare, first_problem, handle_help, in_range, non_negative, positive
 from sim_joint.faults import JointFault
-from sim_joint.messages import joint_state, truth_message
+from sim_joint.messages import TruthTracker, joint_state
 from sim_joint.robot import HOME, JOINT_NAMES, MAX_PAYLOAD_KG
 from sim_joint.schedule import ScheduleError, load_schedule, parse_fault_parameter
 from sim_joint.simulator import ArmSimulator, NoiseConfig, SimConfig, Streams
@@ -122,8 +122,7 @@ class SimJointNode(Node):
                     raise StartupError(str(exc)) from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.epoch_ns = (time.time_ns() // 1_000_000) * 1_000_000
-        self._since_ns = [self.epoch_ns] * len(self.names)
-        self._labels = [None] * len(self.names)
+        self.truth = TruthTracker(self.names, self.robot_name, self.truth_period_samples, self.epoch_ns)
         self.finished = threading.Event()
         self._stop = threading.Event()
         self.late_resyncs = 0
@@ -175,16 +174,6 @@ class SimJointNode(Node):
             changed = True
         return changed
 
-    def _publish_truth_if_needed(self, stamp_ns: int, force: bool) -> None:
-        labels = list(self.sim.faults.labels)
-        changed = labels != self._labels
-        for j, label in enumerate(labels):
-            if label is not self._labels[j]:
-                self._since_ns[j] = stamp_ns
-        self._labels = labels
-        if changed or force:
-            self.truth_pub.publish(truth_message(self.names, self.sim.faults, self._since_ns, self.robot_name, stamp_ns))
-
     def _run(self) -> None:
         buf = Streams(MAX_BATCH)
         anchor_wall = time.perf_counter()
@@ -217,7 +206,9 @@ class SimJointNode(Node):
                                                    a["tau_meas"][c]))
                 self.command_pub.publish(joint_state(self.names, stamp, a["q_ref"][c], a["qd_ref"][c],
                                                      a["tau_cmd"][c]))
-                self._publish_truth_if_needed(stamp, force=injected or k % self.truth_period_samples == 0)
+                truth = self.truth.update(self.sim.faults, k, stamp, force=injected)
+                if truth is not None:
+                    self.truth_pub.publish(truth)
             if self.duration_samples and self.sim.k >= self.duration_samples:
                 self.get_logger().info(f"duration reached: {self.sim.k} samples")
                 self.finished.set()

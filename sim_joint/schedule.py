@@ -103,7 +103,9 @@ def load_schedule(path: str | Path) -> list[ScheduledFault]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ScheduleError(f"{path}: not valid YAML ({exc})") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ScheduleError(f"{path}: not valid YAML{where} ({getattr(exc, 'problem', None) or 'parse error'})") from None
     return parse_schedule(data, str(path))
 
 

@@ -1,0 +1,151 @@
+"""`record` end to end: a real recorder process, a real publisher, real signals."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from mcap.exceptions import McapError
+from mcap.stream_reader import StreamReader
+from mcap.records import Message
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader, AnyReaderError
+from sensor_msgs.msg import JointState
+
+from conftest import executable, wait_for
+
+from fault_monitor.bag import read_bag
+from fault_monitor.fault_label_msg import TruthEntry, fault_truth_message, status_values
+from fault_monitor.labels import get_label
+from sim_joint.messages import joint_state
+from sim_joint.robot import JOINT_NAMES
+
+COUNT = 200
+T0 = 1_700_000_000_000_000_000
+
+
+def _state(k: int) -> JointState:
+    rng = np.random.default_rng(k)
+    return joint_state(list(JOINT_NAMES), T0 + k * 1_000_000, rng.normal(size=6), rng.normal(size=6),
+                       rng.normal(size=6))
+
+
+def _truth() -> DiagnosticArray:
+    entries = [TruthEntry(joint=name, label=get_label("F3" if j == 2 else "F10"), since_ns=T0)
+               for j, name in enumerate(JOINT_NAMES)]
+    return fault_truth_message(entries, "aubo_i3", T0)
+
+
+def _record_and_publish(rclpy_context, processes, ros_env, out, extra=()):
+    """Start `record`, then a publisher (found by discovery), publish; returns the recorder process."""
+    proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "/fault_truth", *extra],
+                           ros_env, name="record")
+    node = Node("test_publisher", context=rclpy_context)
+    states = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=COUNT,
+                                                                        reliability=ReliabilityPolicy.RELIABLE))
+    truth = node.create_publisher(DiagnosticArray, "/fault_truth", QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    truth.publish(_truth())  # before the recorder subscribes: it must get it as a late joiner
+    subscribed = wait_for(lambda: states.get_subscription_count() and truth.get_subscription_count(), 30)
+    assert subscribed, f"record never subscribed:\n{processes.output(proc)}"
+    assert proc.poll() is None
+    for k in range(COUNT):
+        states.publish(_state(k))
+        time.sleep(0.002)
+    return proc, node
+
+
+def _check_states(states: list) -> None:
+    assert len(states) == COUNT
+    for k, msg in enumerate(states):
+        sent = _state(k)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (sent.header.stamp.sec, sent.header.stamp.nanosec)
+        assert list(msg.name) == list(sent.name)
+        assert np.array_equal(np.asarray(msg.position), np.asarray(sent.position))
+        assert np.array_equal(np.asarray(msg.effort), np.asarray(sent.effort))
+
+
+@pytest.mark.parametrize("stop_signals", [[signal.SIGINT], [signal.SIGTERM], [signal.SIGINT, signal.SIGINT]],
+                         ids=["SIGINT", "SIGTERM", "SIGINT twice"])
+def test_stopped_by_signal_writes_a_complete_bag(rclpy_context, processes, ros_env, tmp_path, stop_signals):
+    out = tmp_path / "run.mcap"
+    proc, node = _record_and_publish(rclpy_context, processes, ros_env, out)
+    time.sleep(0.5)  # delivery of the last messages
+    for stop_signal in stop_signals:
+        proc.send_signal(stop_signal)
+        time.sleep(0.02)
+    assert proc.wait(timeout=15) == 0, processes.output(proc)
+    node.destroy_node()
+    assert f"wrote {COUNT + 1} messages" in processes.output(proc)
+    with AnyReader([out]) as reader:
+        got: dict[str, list] = {}
+        log_times = []
+        for connection, timestamp, raw in reader.messages():
+            got.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+            log_times.append(timestamp)
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    _check_states(got["/joint_states"])
+    assert [status_values(s) for s in got["/fault_truth"][0].status] == [status_values(s) for s in _truth().status]
+    assert log_times == sorted(log_times) and abs(log_times[-1] - time.time_ns()) < 60e9  # receive times, now
+    assert qos["/fault_truth"][0].durability.name == "TRANSIENT_LOCAL"
+    assert qos["/joint_states"][0].reliability.name == "RELIABLE"
+    _, report = read_bag(out)
+    assert report.ok and report.rosbag2_metadata()["message_count"] == COUNT + 1
+
+
+def test_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(rclpy_context, processes, ros_env, tmp_path):
+    out = tmp_path / "killed.mcap"
+    proc, node = _record_and_publish(rclpy_context, processes, ros_env, out, ["--chunk-seconds", "0.2"])
+    time.sleep(1.0)  # > the chunk period: the flush timer has closed the last chunk
+    proc.kill()
+    proc.wait(timeout=10)
+    node.destroy_node()
+    messages, report = read_bag(out)
+    assert not report.complete and report.bytes_lost == 0 and "did not finish" in report.error
+    _check_states([m.decode() for m in messages if m.topic == "/joint_states"])
+    assert report.messages == {"/joint_states": COUNT, "/fault_truth": 1}
+    with pytest.raises(AnyReaderError, match="magic"):  # no footer: the independent reader refuses the file
+        with AnyReader([out]):
+            pass
+    # the mcap package's streaming reader sees the same messages before the file ends
+    streamed = 0
+    with open(out, "rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                streamed += isinstance(record, Message)
+        except (McapError, EOFError, ValueError):
+            pass
+    assert streamed == COUNT + 1
+
+
+def test_help_needs_no_ros_graph():
+    result = subprocess.run([executable("record"), "--help"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and "SIGKILL" in result.stdout and "--chunk-seconds" in result.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["joint_states"], "topic names must be absolute"),
+    (["--all", "/joint_states"], "give topics or --all"),
+    (["--chunk-seconds", "0"], "--chunk-seconds must be > 0"),
+    (["-o", "/nonexistent_dir/x.mcap"], "record: /nonexistent_dir/x.mcap: cannot create the bag"),
+    (["-o", "{tmp}/x.mcap", "--ros-args", "-p"], "record: cannot start ROS: failed to initialize rcl"),
+])
+def test_bad_arguments_give_one_line_errors(args, message, ros_env, tmp_path):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    result = subprocess.run([executable("record"), *args], capture_output=True, text=True, timeout=60, env=ros_env)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert not list(tmp_path.iterdir())  # no bag left behind
+
+
+def test_existing_output_is_not_replaced(tmp_path, ros_env):
+    out = tmp_path / "keep.mcap"
+    out.write_bytes(b"precious")
+    result = subprocess.run([executable("record"), "-o", str(out)], capture_output=True, text=True, timeout=60,
+                            env=ros_env)
+    assert result.returncode == 2 and "exists" in result.stderr and out.read_bytes() == b"precious"
