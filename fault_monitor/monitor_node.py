@@ -17,8 +17,6 @@ import dataclasses
 import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -31,6 +29,7 @@ from fault_monitor.model_io import ModelLoadError, default_model_path, load_mode
 from fault_monitor.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, torch_threads
 from fault_monitor.verdict import JointVerdict
+from fault_monitor.ros_main import StartupError, run_node
 from fault_monitor.ros_params import ParamSpec, declare, first_problem, handle_help, in_range, positive
 
 # Reliable, like sim_joint and ros2_control's joint_state_broadcaster; deep enough to ride
@@ -78,10 +77,6 @@ RUNTIME = {"hop_ms": "hop", "debounce": "debounce", "confidence_threshold": "con
            "stale_timeout": "stale_timeout_s"}
 
 
-class StartupError(RuntimeError):
-    pass
-
-
 class MonitorNode(Node):
     def __init__(self, **node_kwargs) -> None:
         super().__init__("monitor", **node_kwargs)
@@ -104,6 +99,7 @@ class MonitorNode(Node):
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         self.robot_name = str(values["robot_name"])
+        self.executor_kind = str(values["executor"])
         self.diagnostics_task = DiagnosticsTask(self.get_name(), self.robot_name, self.pipeline)
         self._resets_logged = 0
         self.label_pub = self.create_publisher(DiagnosticArray, "fault_label", OUTPUT_QOS)
@@ -175,36 +171,9 @@ class MonitorNode(Node):
         return SetParametersResult(successful=True)
 
 
-def make_executor(kind: str = "events", context=None):
-    """EventsExecutor by default: it costs the monitor far less CPU on 2 x 1 kHz (README, bench_monitor)."""
-    if kind == "single":
-        from rclpy.executors import SingleThreadedExecutor
-
-        return SingleThreadedExecutor(context=context)
-    from rclpy.experimental import EventsExecutor
-
-    return EventsExecutor(context=context)
-
-
 def main(argv: list[str] | None = None) -> int:
     handle_help("monitor", __doc__.split("\n\n")[0], PARAMETERS, argv)
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = MonitorNode()
-        executor = make_executor(str(node.get_parameter("executor").value))
-        executor.add_node(node)
-        executor.spin()
-    except StartupError as exc:
-        print(f"monitor: refusing to start: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node("monitor", MonitorNode, argv)
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@ class PipelineConfig:
     reference_timeout_s: float = 0.5     # commands this far behind the states (sensor time): no reference
     reset_after_s: float = 1.0           # stamps jumping back further than this: a restart, reset
     slack: int = 4096                    # samples kept beyond N1 (late, out-of-order samples; blocks)
+    threads: int = 1                     # torch threads: 1 online (beside the robot), more for replay
 
     def __post_init__(self) -> None:
         if not self.joints:
@@ -103,7 +104,7 @@ class MonitorPipeline:
                              f"{len(model.fusion.a)}")
         self.fusion = model.fusion.select(order)
         self.clock_ns = clock_ns
-        torch_threads(1)  # the monitor runs beside the robot's own software: one core at most
+        torch_threads(config.threads)  # online: 1, the monitor runs beside the robot's own software
         self.capacity = self.window + config.slack
         self.max_block = config.slack // 2
         self.counters = {s: StreamCounters() for s in STREAMS}

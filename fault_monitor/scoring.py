@@ -50,6 +50,7 @@ class ScoreReport:
     hops_correct: int = 0
     per_joint: dict[str, dict[str, int]] = field(default_factory=dict)
     settle_ms: float = 0.0
+    origin_ns: int = 0          # the first truth stamp: times in text() are relative to it
 
     @property
     def accuracy(self) -> float:
@@ -62,14 +63,16 @@ class ScoreReport:
         lines = [f"{'joint':16s} {'fault':6s} {'onset s':>9s} {'detected':>9s} {'delay ms':>9s}"]
         for e in self.events:
             delay = f"{e.delay_ms:.0f}" if e.delay_ms is not None else "-"
-            lines.append(f"{e.joint:16s} {e.label:6s} {e.onset_ns / 1e9:9.3f} {'yes' if e.detected else 'NO':>9s} "
+            lines.append(f"{e.joint:16s} {e.label:6s} {(e.onset_ns - self.origin_ns) / 1e9:9.3f} "
+                         f"{'yes' if e.detected else 'NO':>9s} "
                          f"{delay:>9s}" + ("" if e.detected or not e.first_label else f"  (said {e.first_label})"))
         detected = sum(e.detected for e in self.events)
         lines.append(f"detected {detected}/{len(self.events)} faults; false alarms: {len(self.false_alarms)}; "
                      f"label accuracy {100 * self.accuracy:.1f} % of {self.hops_scored} hops "
                      f"(outside {self.settle_ms:.0f} ms after each change)")
         for fa in self.false_alarms[:10]:
-            lines.append(f"  false alarm: {fa.joint} said {fa.predicted} at {fa.stamp_ns / 1e9:.3f} s (truth {fa.truth})")
+            lines.append(f"  false alarm: {fa.joint} said {fa.predicted} at {(fa.stamp_ns - self.origin_ns) / 1e9:.3f} s "
+                         f"(truth {fa.truth})")
         return "\n".join(lines)
 
 
@@ -99,7 +102,8 @@ class Scorer:
         return (timeline[i][1], timeline[i][0]) if i >= 0 else None
 
     def report(self) -> ScoreReport:
-        report = ScoreReport(settle_ms=self.settle_ns / MS)
+        firsts = [timeline[0][0] for timeline in self.truth.values() if timeline]
+        report = ScoreReport(settle_ms=self.settle_ns / MS, origin_ns=min(firsts) if firsts else 0)
         for joint, timeline in self.truth.items():
             for i, (onset, label) in enumerate(timeline):
                 if label.is_fault:

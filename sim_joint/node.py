@@ -17,8 +17,6 @@ import threading
 import time
 from collections import deque
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -26,6 +24,7 @@ from rcl_interfaces.msg import SetParametersResult
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
+from fault_monitor.ros_main import StartupError, run_node
 from fault_monitor.ros_params import ParamSpec, declare, first_problem, handle_help, in_range, non_negative, positive
 from sim_joint.faults import JointFault
 from sim_joint.messages import TruthTracker, joint_state
@@ -68,10 +67,6 @@ PARAMETERS = [
                "overrides, e.g. 'F6 actuator_offset=1.2'; 'clear' heals", None) for name in JOINT_NAMES]
 
 
-class StartupError(RuntimeError):
-    """A parameter or schedule that makes the node refuse to start."""
-
-
 def build_config(values: dict) -> SimConfig:
     problem = first_problem(PARAMETERS, values)
     if problem:
@@ -89,7 +84,7 @@ def build_config(values: dict) -> SimConfig:
 class SimJointNode(Node):
     """Publishes the simulated arm; the simulation itself lives in ArmSimulator."""
 
-    def __init__(self, **node_kwargs) -> None:
+    def __init__(self, start: bool = True, **node_kwargs) -> None:
         # node_kwargs (context, parameter_overrides, ...) go to rclpy's Node: in-process tests
         super().__init__("sim_joint", allow_undeclared_parameters=True, **node_kwargs)
         values = declare(self, PARAMETERS)
@@ -129,6 +124,8 @@ class SimJointNode(Node):
         self._thread = threading.Thread(target=self._run, name="sim_joint", daemon=True)
         self.get_logger().info(
             f"streaming {len(self.names)} joints at 1000 Hz (speed x{self.speed:g}), {len(schedule)} scheduled faults")
+        if start:
+            self.start()
 
     # -- parameters -------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -217,26 +214,9 @@ class SimJointNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     handle_help("sim_joint", __doc__.split("\n\n")[0], PARAMETERS, argv)
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = SimJointNode()
-        node.start()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except StartupError as exc:
-        print(f"sim_joint: refusing to start: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # A single-threaded executor: the node only serves parameters; the stream has its thread.
+    return run_node("sim_joint", SimJointNode, argv, executor="single",
+                    finished=lambda node: node.finished.is_set(), on_stop=lambda node: node.stop())
 
 
 if __name__ == "__main__":

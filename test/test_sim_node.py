@@ -42,7 +42,7 @@ class Recorder:
 def running_sim(rclpy_context):
     from rclpy.node import Node
 
-    sim = SimJointNode(context=rclpy_context)
+    sim = SimJointNode(start=False, context=rclpy_context)
     listener = Node("listener", context=rclpy_context)
     recorder = Recorder(listener)
     executor = SingleThreadedExecutor(context=rclpy_context)

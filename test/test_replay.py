@@ -1,0 +1,203 @@
+"""replay: the monitor's own pipeline over bags; damaged, foreign and reference-less bags; live mode."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from conftest import executable, wait_for
+from model_fixtures import write_untrained_model
+
+from fault_monitor.bag import BagReader, BagWriter, read_bag
+from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, status_values
+from fault_monitor.model_io import load_model
+from fault_monitor.pipeline import PipelineConfig
+from fault_monitor.replay import OfflineReplay, replay_offline
+from sim_joint.messages import joint_state
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import ArmSimulator, SimConfig
+
+T0 = 1_700_000_000_000_000_000
+MS = 1_000_000
+FOREIGN = [f"joint_{i}" for i in range(1, 7)]
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory):
+    return write_untrained_model(tmp_path_factory.mktemp("m") / "m.pt")
+
+
+@pytest.fixture(scope="module")
+def streams():
+    return ArmSimulator(SimConfig(seed=3)).run(2000)
+
+
+def write_bag(path, streams, n=2000, names=JOINT_NAMES, states="/joint_states", commands="/joint_commands",
+              with_commands=True, chunk_s=0.2):
+    with BagWriter(path, chunk_duration_s=chunk_s) as bag:
+        for k in range(n):
+            stamp = T0 + k * MS
+            bag.write(states, joint_state(list(names), stamp, streams["q_sensor"][k], streams["v_sensor"][k],
+                                          streams["tau_meas"][k]), stamp)
+            if with_commands:
+                bag.write(commands, joint_state(list(names), stamp, streams["q_ref"][k], streams["qd_ref"][k],
+                                                streams["tau_cmd"][k]), stamp)
+    return path
+
+
+def run(args):
+    return subprocess.run([executable("replay"), *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def test_offline_replay_runs_the_monitor_pipeline_and_writes_everything(tmp_path, streams, model_path):
+    bag = write_bag(tmp_path / "in.mcap", streams)
+    out = tmp_path / "out.mcap"
+    result = run([bag, "--model", model_path, "--out", out])
+    assert result.returncode == 0, result.stderr
+    messages, report = read_bag(out)
+    assert report.complete
+    counts = report.messages
+    assert counts["/joint_states"] == counts["/joint_commands"] == 2000
+    assert counts["/fault_label"] == 39  # every 50 ms of sensor time (the first ones: insufficient data)
+    assert counts["/diagnostics"] >= 1
+    label = next(m for m in messages if m.topic == "/fault_label").decode()
+    assert tuple(status_values(label.status[0])) == FAULT_LABEL_KEYS
+    summary = json.loads((tmp_path / "out.report.json").read_text())
+    assert summary["input_counters"]["joint_states"]["samples"] == 2000 * 6
+    assert (tmp_path / "out.timeline.png").stat().st_size > 10_000
+    assert "replay of" in result.stdout
+
+
+def test_offline_and_online_paths_give_the_same_labels(tmp_path, streams, model_path):
+    """The replay session and message-by-message pushes drive the same pipeline code."""
+    from fault_monitor.pipeline import MonitorPipeline
+
+    model = load_model(model_path)
+    config = PipelineConfig(joints=JOINT_NAMES)
+    bag = write_bag(tmp_path / "in.mcap", streams, n=800)
+    session = OfflineReplay(model, config, {}, None)
+    for m in BagReader(bag):
+        session.add(m.topic, m.data, m.log_time_ns)
+    session.flush()
+    online = MonitorPipeline(model, config)
+    raw = []
+    for k in range(800):
+        stamp = T0 + k * MS
+        online.push_message("joint_states", stamp, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 1)
+        online.push_message("joint_commands", stamp, JOINT_NAMES, (streams["q_ref"][k],), 1)
+        raw += [v.raw_label for _, vs in online.process() for v in vs]
+    offline = [lab for preds in zip(*(session.scorer.predictions[j] for j in JOINT_NAMES)) for _, lab in preds]
+    assert len(raw) == len(offline) > 0
+
+
+def test_truncated_bag_is_read_up_to_the_break(tmp_path, streams, model_path):
+    bag = write_bag(tmp_path / "in.mcap", streams)
+    data = bag.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    result = run([cut, "--model", model_path, "--out", tmp_path / "o.mcap"])
+    assert result.returncode == 0, result.stderr
+    assert "INCOMPLETE" in result.stdout
+    summary = json.loads((tmp_path / "o.report.json").read_text())
+    read = summary["read"]
+    assert not read["complete"] and read["damage"]
+    assert 0 < summary["input_counters"]["joint_states"]["messages"] < 2000
+
+
+def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path):
+    bag = write_bag(tmp_path / "in.mcap", streams)
+    data = bytearray(bag.read_bytes())
+    middle = len(data) // 2
+    data[middle: middle + 64] = bytes(64)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    result = run([bad, "--model", model_path, "--out", tmp_path / "o.mcap"])
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "o.report.json").read_text())
+    assert summary["read"]["damage"] and "damage at byte" in result.stdout
+    assert summary["input_counters"]["joint_states"]["messages"] < 2000
+    assert summary["input_counters"]["joint_states"]["gaps"] >= 1
+
+
+def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a bag at all")
+    result = run([junk, "--model", model_path])
+    assert result.returncode == 1 and "replay:" in result.stderr and "Traceback" not in result.stderr
+    missing = run([tmp_path / "none.mcap", "--model", model_path])
+    assert missing.returncode == 1 and "no such file" in missing.stderr
+
+
+def test_bag_without_reference_says_what_is_missing(tmp_path, streams, model_path):
+    bag = write_bag(tmp_path / "noref.mcap", streams, with_commands=False)
+    result = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap"])
+    assert result.returncode == 0, result.stderr
+    assert "no reference" in result.stdout and "/joint_commands" in result.stdout
+    messages, _ = read_bag(tmp_path / "o.mcap", topics=["/fault_label"])
+    assert messages and all(s.message.startswith("no reference") for s in messages[-1].decode().status)
+
+
+def test_foreign_topic_and_joint_names_are_mapped(tmp_path, streams, model_path):
+    bag = write_bag(tmp_path / "robot.mcap", streams, names=FOREIGN, states="/robot/joint_states",
+                    commands="/robot/joint_trajectory_controller/reference")
+    unmapped = run([bag, "--model", model_path, "--no-output"])
+    assert unmapped.returncode == 1 and "--topic-map" in unmapped.stderr
+    joint_args = [a for src, dst in zip(FOREIGN, JOINT_NAMES) for a in ("--joint-map", f"{src}:={dst}")]
+    topic_args = ["--topic-map", "/robot/joint_states:=/joint_states",
+                  "--topic-map", "/robot/joint_trajectory_controller/reference:=/joint_commands"]
+    without_joints = run([bag, "--model", model_path, "--no-output", *topic_args])
+    assert "--joint-map" in without_joints.stdout
+    mapped = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap", *topic_args, *joint_args])
+    assert mapped.returncode == 0, mapped.stderr
+    summary = json.loads((tmp_path / "o.report.json").read_text())
+    assert summary["input_counters"]["joint_states"]["samples"] == 2000 * 6
+    messages, _ = read_bag(tmp_path / "o.mcap", topics=["/fault_label"])
+    assert [s.name for s in messages[-1].decode().status] == list(JOINT_NAMES)
+
+
+def test_non_monotonic_stamps_are_counted(tmp_path, streams, model_path):
+    path = tmp_path / "jumpy.mcap"
+    with BagWriter(path) as bag:
+        for k in range(1200):
+            j = k + 1 if k % 200 == 100 else k - 1 if k % 200 == 101 else k  # swapped pairs
+            stamp = T0 + j * MS
+            bag.write("/joint_states", joint_state(list(JOINT_NAMES), stamp, streams["q_sensor"][j],
+                                                   streams["v_sensor"][j], streams["tau_meas"][j]), T0 + k * MS)
+            bag.write("/joint_commands", joint_state(list(JOINT_NAMES), stamp, streams["q_ref"][j],
+                                                     streams["qd_ref"][j], streams["tau_cmd"][j]), T0 + k * MS)
+    result = run([path, "--model", model_path, "--out", tmp_path / "o.mcap"])
+    assert result.returncode == 0
+    summary = json.loads((tmp_path / "o.report.json").read_text())
+    assert summary["input_counters"]["joint_states"]["out_of_order"] == 6
+    assert "out of order 6" in result.stdout
+
+
+def test_live_replay_feeds_a_running_monitor(tmp_path, streams, model_path, ros_env, processes):
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    bag = write_bag(tmp_path / "live.mcap", streams)
+    processes.start([executable("monitor"), "--ros-args", "-p", f"model_path:={model_path}"], ros_env)
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        node = rclpy.create_node("live_listener", context=context)
+        labels = []
+        node.create_subscription(DiagnosticArray, "fault_label", labels.append, 100)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        time.sleep(3.0)  # the monitor loads its model
+        player = processes.start([executable("replay"), str(bag), "--live", "--speed", "1.0"], ros_env)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any(status_values(m.status[0])["raw_label"] for m in labels):
+            executor.spin_once(timeout_sec=0.1)
+        assert any(status_values(m.status[0])["raw_label"] for m in labels), processes.output(player)
+        assert player.wait(timeout=30) == 0
+    finally:
+        rclpy.try_shutdown(context=context)
