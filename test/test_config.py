@@ -1,0 +1,30 @@
+"""config/*.yaml hold exactly the nodes' declared defaults, and load as ROS parameter files."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from conftest import REPO
+
+sys.path.insert(0, str(REPO / "tools"))
+import write_param_yaml  # noqa: E402
+
+
+def test_param_files_match_the_parameter_tables():
+    for node, specs in write_param_yaml.tables().items():
+        path = REPO / "config" / f"{node}.yaml"
+        assert path.read_text() == write_param_yaml.render(node, specs), \
+            f"{path} is stale: run .venv/bin/python tools/write_param_yaml.py"
+        params = yaml.safe_load(path.read_text())[node]["ros__parameters"]
+        assert params == {s.name: s.default for s in specs}
+
+
+def test_sim_joint_accepts_its_params_file(ros_env):
+    from conftest import executable
+
+    result = subprocess.run([executable("sim_joint"), "--ros-args", "--params-file", str(REPO / "config/sim_joint.yaml"),
+                             "-p", "duration:=0.2", "-p", "speed:=2.0"], env=ros_env, capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
