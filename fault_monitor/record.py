@@ -18,21 +18,16 @@ when messages stop coming.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from fault_monitor.bag import BagError, BagWriter
 from fault_monitor.msg_types import MessageTypeError, message_class
+from fault_monitor.ros_main import run_node
 
 DEFAULT_TOPICS = ("/joint_states", "/joint_commands", "/fault_truth", "/fault_label", "/diagnostics")
 DISCOVERY_PERIOD_S = 0.5
@@ -140,18 +135,6 @@ class Recorder(Node):
         self.bag.flush()
 
 
-def make_executor():
-    """EventsExecutor where it works (about 2.4x cheaper per 1 kHz message), else the single-threaded one."""
-    try:
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor()
-    except (ImportError, RuntimeError):
-        from rclpy.executors import SingleThreadedExecutor
-
-        return SingleThreadedExecutor()
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
@@ -160,41 +143,21 @@ def main(argv: list[str] | None = None) -> int:
     except BagError as exc:
         print(f"record: {exc}", file=sys.stderr)
         return 2
-    # Our own SIGINT/SIGTERM handlers only raise a flag: a KeyboardInterrupt in the middle of
-    # a write could leave a half record in the open chunk. spin_once returns within 0.2 s to
-    # look at the flag (EventsExecutor.spin() does not return on a signal in rclpy 7.1).
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
-    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
-    try:
-        rclpy.init(args=sys.argv if argv is None else ["record", *argv],
-                   signal_handler_options=SignalHandlerOptions.NO)
-    except RCLError as exc:  # e.g. malformed --ros-args: nothing recorded, no file left behind
-        bag.close()
-        bag.path.unlink(missing_ok=True)
-        print(f"record: cannot start ROS: {str(exc).split(', at ')[0]}", file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = Recorder(bag, None if args.all else (args.topics or list(DEFAULT_TOPICS)), args.chunk_seconds)
-        executor = make_executor()
-        executor.add_node(node)
-        deadline = None if args.duration is None else time.monotonic() + args.duration
-        while not stop.is_set() and rclpy.ok() and (deadline is None or time.monotonic() < deadline):
-            executor.spin_once(timeout_sec=0.2)
-    except ExternalShutdownException:
-        pass
-    finally:
-        # A second Ctrl-C (or a SIGTERM after the SIGINT) must not cut the summary short.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+
+    def stop(node: Recorder) -> None:
+        # run_node ignores further signals from here on: a second Ctrl-C cannot cut this short.
         bag.close()
         counts = ", ".join(f"{t} {bag.count(t)}" for t in bag.topics) or "no topic seen"
         print(f"record: wrote {bag.message_count} messages to {args.output} ({counts})", file=sys.stderr)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+
+    code = run_node("record", lambda: Recorder(bag, None if args.all else (args.topics or list(DEFAULT_TOPICS)),
+                                               args.chunk_seconds),
+                    argv, finished=lambda node: deadline is not None and time.monotonic() >= deadline, on_stop=stop)
+    if code and not bag.message_count:  # could not start: leave no empty file behind
+        bag.close()
+        bag.path.unlink(missing_ok=True)
+    return code
 
 
 if __name__ == "__main__":

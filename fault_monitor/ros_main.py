@@ -40,9 +40,17 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    from rclpy._rclpy_pybind11 import RCLError
+
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda signum, frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=sys.argv if argv is None else [prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:  # e.g. malformed --ros-args
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        print(f"{prog}: cannot start ROS: {str(exc).split(', at ')[0]}", file=sys.stderr)
+        return 2
     node = None
     try:
         node = factory()
