@@ -49,11 +49,33 @@ def write_bag(path, streams, n=2000, names=JOINT_NAMES, states="/joint_states", 
     return path
 
 
-def run(args):
-    return subprocess.run([executable("replay"), *map(str, args)], capture_output=True, text=True, timeout=120)
+class Result:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
 
-def test_offline_replay_runs_the_monitor_pipeline_and_writes_everything(tmp_path, streams, model_path):
+@pytest.fixture
+def run(capsys):
+    """replay's main() in this process (the subprocess start-up is tested once, below)."""
+    from fault_monitor.replay import main
+
+    def call(args):
+        capsys.readouterr()
+        code = main([str(a) for a in args])
+        out = capsys.readouterr()
+        return Result(code, out.out, out.err)
+    return call
+
+
+def test_the_executable_runs(tmp_path, streams, model_path):
+    bag = write_bag(tmp_path / "in.mcap", streams, n=600)
+    result = subprocess.run([executable("replay"), str(bag), "--model", str(model_path), "--no-output"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "replay of" in result.stdout and "Traceback" not in result.stderr
+
+
+def test_offline_replay_runs_the_monitor_pipeline_and_writes_everything(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "in.mcap", streams)
     out = tmp_path / "out.mcap"
     result = run([bag, "--model", model_path, "--out", out])
@@ -94,7 +116,7 @@ def test_offline_and_online_paths_give_the_same_labels(tmp_path, streams, model_
     assert len(raw) == len(offline) > 0
 
 
-def test_truncated_bag_is_read_up_to_the_break(tmp_path, streams, model_path):
+def test_truncated_bag_is_read_up_to_the_break(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "in.mcap", streams)
     data = bag.read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -108,7 +130,7 @@ def test_truncated_bag_is_read_up_to_the_break(tmp_path, streams, model_path):
     assert 0 < summary["input_counters"]["joint_states"]["messages"] < 2000
 
 
-def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path):
+def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "in.mcap", streams)
     data = bytearray(bag.read_bytes())
     middle = len(data) // 2
@@ -123,7 +145,7 @@ def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path):
     assert summary["input_counters"]["joint_states"]["gaps"] >= 1
 
 
-def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path):
+def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not a bag at all")
     result = run([junk, "--model", model_path])
@@ -132,7 +154,7 @@ def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path):
     assert missing.returncode == 1 and "no such file" in missing.stderr
 
 
-def test_bag_without_reference_says_what_is_missing(tmp_path, streams, model_path):
+def test_bag_without_reference_says_what_is_missing(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "noref.mcap", streams, with_commands=False)
     result = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap"])
     assert result.returncode == 0, result.stderr
@@ -141,7 +163,7 @@ def test_bag_without_reference_says_what_is_missing(tmp_path, streams, model_pat
     assert messages and all(s.message.startswith("no reference") for s in messages[-1].decode().status)
 
 
-def test_foreign_topic_and_joint_names_are_mapped(tmp_path, streams, model_path):
+def test_foreign_topic_and_joint_names_are_mapped(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "robot.mcap", streams, names=FOREIGN, states="/robot/joint_states",
                     commands="/robot/joint_trajectory_controller/reference")
     unmapped = run([bag, "--model", model_path, "--no-output"])
@@ -159,7 +181,7 @@ def test_foreign_topic_and_joint_names_are_mapped(tmp_path, streams, model_path)
     assert [s.name for s in messages[-1].decode().status] == list(JOINT_NAMES)
 
 
-def test_non_monotonic_stamps_are_counted(tmp_path, streams, model_path):
+def test_non_monotonic_stamps_are_counted(tmp_path, streams, model_path, run):
     path = tmp_path / "jumpy.mcap"
     with BagWriter(path) as bag:
         for k in range(1200):

@@ -1,0 +1,84 @@
+"""Write models/README.md (the model card) from models/dcnn.json and an `evaluate` run.
+
+    .venv/bin/evaluate --data data/unseen --out results/eval_unseen      # an independent test set
+    .venv/bin/python tools/model_card.py --eval results/eval_unseen/metrics.json
+Every figure in the card comes from those two files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from fault_monitor.metrics import confusion_table, per_class_table  # noqa: E402
+
+
+def card(meta: dict, evaluation: dict | None, extra: str) -> str:
+    t = meta["training"]
+    d = meta["dataset"]
+    lines = [
+        "# Model card: models/dcnn.pt",
+        "",
+        f"`{meta['model_id']}` — the seed paper's DCNN (six Conv1d/BN/ReLU/MaxPool blocks, dropout 0.5, FC 100, "
+        f"10 outputs), N1 = {meta['window']} samples (1 kHz), input `{meta['fusion']['mode']}`"
+        f"{' with the context of every joint' if meta.get('context') else ''} ({meta['channels']} channels), "
+        f"{Path(REPO / 'models/dcnn.pt').stat().st_size / 1e6:.2f} MB. Code version {meta['code_version']}.",
+        "",
+        "## Reproduce",
+        "",
+        "    make model      # " + meta.get("command", "train ..."),
+        "",
+        "## Data and protocol",
+        "",
+        f"- Protocol `{meta['protocol']}`: {d['episodes']} simulated episodes (dataset seed {d['seed']}, "
+        f"code {d['code_version']}), randomised trajectories, payload 0-3 kg, noise x0.5-2, severities, onset "
+        "times and faulted joint (sim_joint/protocols.py).",
+        f"- Split {d['split']}: windows train {d['windows']['train']}, validation {d['windows']['val']}, "
+        f"test {d['windows']['test']}; training windows every {meta['hop_train']} samples; a window straddling "
+        f"a label change counts only if the new label covers >= {d['min_label_fraction']:.0%} of it.",
+        f"- Normalisation from the training split only: {meta['normalisation']['kind']} "
+        f"({meta['normalisation']['computed_on']}), stored in the state_dict and here.",
+        f"- Training: Adam lr {t['lr']}, x{t['lr_decay']} per epoch, L2 {t['weight_decay']}, batch {t['batch_size']}, "
+        f"up to {t['max_per_class']} windows per class per epoch (class-balanced), early stopping (patience "
+        f"{t['patience']}) on validation loss: {t['epochs_run']} epochs, best {t['best_epoch']}, {t['seconds']:.0f} s "
+        f"on this machine, seed {t['seed']}.",
+        "",
+        "## Test split of the training dataset (episodes never seen in training)",
+        "",
+        per_class_table(meta["metrics"]["test"]),
+        "",
+        confusion_table(meta["metrics"]["test"]),
+        "",
+    ]
+    if evaluation:
+        ds = evaluation["dataset"]
+        lines += [f"## An independent dataset (protocol {ds['protocol']}, seed {ds['seed']}, {ds['episodes']} "
+                  f"episodes, all windows)", "",
+                  f"    evaluate --data <that dataset> --split {ds['split']} --hop {ds['hop']}", "",
+                  per_class_table(evaluation), "", confusion_table(evaluation), "",
+                  "Fault recall by joint: " + ", ".join(f"{j} {100 * v:.1f} %" for j, v in
+                                                        evaluation["fault_recall_by_joint"].items()), ""]
+    lines += [extra.strip(), ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--eval", type=Path, default=None, help="metrics.json written by evaluate --out")
+    parser.add_argument("--limits", type=Path, default=REPO / "models" / "limits.md",
+                        help="hand-written known limits appended to the card")
+    args = parser.parse_args()
+    meta = json.loads((REPO / "models" / "dcnn.json").read_text())
+    evaluation = json.loads(args.eval.read_text()) if args.eval else None
+    extra = args.limits.read_text() if args.limits.exists() else ""
+    (REPO / "models" / "README.md").write_text(card(meta, evaluation, extra))
+    print("wrote models/README.md")
+
+
+if __name__ == "__main__":
+    main()
