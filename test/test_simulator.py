@@ -93,3 +93,24 @@ def test_trajectory_beyond_the_velocity_limit_is_refused():
     with pytest.raises(ValueError, match="velocity limit"):
         ArmSimulator(SimConfig(trajectory=SineTrajectory(amplitude=(2.0,) * 6, frequency=(1.0,) * 6,
                                                          offset=(0.0,) * 6)))
+
+
+def test_a_sensor_offset_without_gravity_load_is_hidden_by_the_loop():
+    """Documented limit (README "What we learned"): on shoulder_joint (vertical axis) the
+    controller tracks the offset sensor perfectly, so after the transient dSensor and the
+    torque look exactly like a healthy joint's; on upperArm_joint gravity betrays it."""
+    def run(joint, fault):
+        schedule = [] if fault is None else [ScheduledFault(0.5, joint, fault)]
+        return ArmSimulator(SimConfig(seed=7), schedule=schedule).run(3000)
+
+    healthy = run(0, None)
+    for joint, visible in ((0, False), (1, True)):
+        faulty = run(joint, nominal_fault("F2", 100.0))
+        d_error = (faulty["q_sensor"] - faulty["q_ref"])[1500:, joint] - (healthy["q_sensor"] - healthy["q_ref"])[1500:, joint]
+        d_torque = faulty["tau_meas"][1500:, joint] - healthy["tau_meas"][1500:, joint]
+        error_shift = abs(d_error.mean()) / 1e-5          # in units of the encoder noise
+        torque_shift = abs(d_torque.mean()) / 0.05         # in units of the torque-sensor noise
+        if visible:
+            assert error_shift > 3 or torque_shift > 3
+        else:
+            assert error_shift < 0.5 and torque_shift < 0.5
