@@ -23,23 +23,25 @@ from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model
 from fault_monitor.windows import SPLIT_CODES, WindowSet, build_windows
 
 
-def predict(model: LoadedModel, windows: WindowSet, batch: int = 512) -> np.ndarray:
+def predict(model: LoadedModel, windows: WindowSet, batch: int = 512, operating_point: bool = True) -> np.ndarray:
     out = np.empty(len(windows), dtype=np.int64)
     for s in range(0, len(windows), batch):
         idx = np.arange(s, min(s + batch, len(windows)))
-        out[idx] = model.predict_proba(windows.batch(idx)).argmax(1)
+        out[idx] = model.predict_proba(windows.batch(idx), operating_point).argmax(1)
     return out
 
 
-def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64) -> tuple[dict, WindowSet, np.ndarray]:
+def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, operating_point: bool = True
+             ) -> tuple[dict, WindowSet, np.ndarray]:
     dataset = Dataset(data)
     windows = build_windows(dataset, model.window, hop, model.fusion, context=model.context)
     if split != "all":
         windows = windows.of_split(split)
     if not len(windows):
         raise DatasetError(f"{data}: no windows in split {split!r}")
-    predicted = predict(model, windows)
+    predicted = predict(model, windows, operating_point=operating_point)
     summary = summarize(windows.label, predicted)
+    summary["operating_point"] = model.meta.get("operating_point", {}).get("alpha") if operating_point else None
     names = dataset.header.get("joint_names", [])
     faults = windows.label != HEALTHY.index
     summary["fault_recall_by_joint"] = {
@@ -59,10 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", choices=["all", *SPLIT_CODES], default="all")
     parser.add_argument("--hop", type=int, default=64)
     parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json, confusion.{md,png}")
+    parser.add_argument("--raw", action="store_true", help="the network's own softmax, without the operating point")
     args = parser.parse_args(argv)
     try:
         model = load_model(args.model)
-        summary, _, _ = evaluate(model, args.data, args.split, args.hop)
+        summary, _, _ = evaluate(model, args.data, args.split, args.hop, operating_point=not args.raw)
     except (ModelLoadError, DatasetError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2

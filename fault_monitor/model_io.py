@@ -71,11 +71,26 @@ class LoadedModel:
     def model_id(self) -> str:
         return str(self.meta["model_id"])
 
-    def predict_proba(self, x: np.ndarray) -> np.ndarray:
-        """(B, C, N1) fused windows -> (B, 10) class probabilities."""
+    @property
+    def log_prior(self) -> np.ndarray | None:
+        """alpha * log(class prior): the operating point chosen at training (see train.py)."""
+        prior = self.meta.get("operating_point")
+        if not prior:
+            return None
+        return float(prior["alpha"]) * np.log(np.asarray(prior["class_prior"], dtype=np.float64))
+
+    def predict_proba(self, x: np.ndarray, operating_point: bool = True) -> np.ndarray:
+        """(B, C, N1) classifier input -> (B, 10) class probabilities.
+
+        The network is trained on class-balanced epochs, so its softmax assumes equal class
+        frequencies; at the operating point the probabilities are re-weighted by the class
+        prior of real operation to the power alpha (alpha = 0: the raw network)."""
         with torch.inference_mode():
             logits = self.module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
-            return torch.softmax(logits, dim=1).numpy()
+        log_prior = self.log_prior if operating_point else None
+        if log_prior is not None:
+            logits = logits + torch.from_numpy(log_prior.astype(np.float32))
+        return torch.softmax(logits, dim=1).numpy()
 
 
 def save_model(module: torch.nn.Module, path: str | Path, meta: dict) -> dict:

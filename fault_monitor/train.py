@@ -46,7 +46,12 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     centre, scale = normalisation(train, seed=config.seed)
     model.set_normalisation(torch.from_numpy(centre), torch.from_numpy(scale))
     history = fit(model, train, val, config)
-    test_summary = summarize(test.label, predict_logits(model, test).argmax(1)) if len(test) else None
+    operating_point = choose_operating_point(model, train, val)
+    log_prior = operating_point["alpha"] * np.log(np.asarray(operating_point["class_prior"]))
+    test_summary = None
+    if len(test):
+        test_logits = predict_logits(model, test) + log_prior
+        test_summary = summarize(test.label, test_logits.argmax(1))
     joint_names = dataset.header.get("joint_names", [])
     meta = {
         "architecture": "DCNN", "window": window, "channels": train.channels, "context": context, "hop_train": hop,
@@ -61,6 +66,7 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
         "training": config.to_dict() | {"best_epoch": history.best_epoch, "stopped_early": history.stopped_early,
                                         "seconds": round(history.seconds, 1), "epochs_run": len(history.epochs)},
         "history": history.epochs,
+        "operating_point": operating_point,
         "metrics": {"test": test_summary},
         "code_version": code_version(),
         "command": command,
@@ -70,6 +76,30 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     plot_curves(history.epochs, out.with_name(out.stem + "_training.png"),
                 f"DCNN N1={window} {mode}{' + context' if context else ''} on {dataset.protocol} (seed {config.seed})")
     return meta
+
+
+ALPHAS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def choose_operating_point(model: torch.nn.Module, train, val) -> dict:
+    """Prior re-weighting for real operation, chosen on the validation split.
+
+    Training epochs are class-balanced, real operation is mostly healthy: the class prior
+    (frequencies of the training windows) to the power alpha is added to the logits.
+    alpha is the one of ALPHAS with the best macro-F1 on the validation windows in their
+    natural proportions (it weighs false alarms, through precision, against missed faults)."""
+    counts = np.bincount(train.label, minlength=NUM_CLASSES).astype(np.float64) + 1.0
+    prior = counts / counts.sum()
+    logits = predict_logits(model, val)
+    scores = {}
+    for alpha in ALPHAS:
+        summary = summarize(val.label, (logits + alpha * np.log(prior)).argmax(1))
+        f1 = [m["f1"] or 0.0 for m in summary["per_class"].values()]
+        scores[alpha] = (float(np.mean(f1)), summary["accuracy"], summary["per_class"]["F10"]["recall"])
+    best = max(ALPHAS, key=lambda a: scores[a][0])
+    return {"class_prior": prior.round(6).tolist(), "alpha": best, "chosen_by": "macro-F1 on validation windows",
+            "validation": {str(a): {"macro_f1": round(v[0], 4), "accuracy": v[1], "healthy_recall": v[2]}
+                           for a, v in scores.items()}}
 
 
 def main(argv: list[str] | None = None) -> int:
