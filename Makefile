@@ -42,10 +42,12 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_monitor.py
 	$(BIN)/python bench/bench_replay.py
 
-# Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/*.png).
+# Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
+MODEL_ARGS := --window 512 --epochs 25 --max-per-class 1500 --patience 6 --seed 0
 model: $(STAMP)
-	$(BIN)/generate_dataset --protocol generalization --seed 1 --out data/generalization
-	$(BIN)/train --data data/generalization --out models/dcnn.pt
+	test -f data/generalization/dataset.json || \
+	  $(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
+	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)
 
 # Reproduce the shipped scenario bags (bags/*.mcap).
 bags: $(STAMP)

@@ -51,3 +51,52 @@ def test_accuracy_on_a_generalization_dataset_never_used_in_training(model, unse
     faults = windows.label != HEALTHY.index
     detected = (predicted[faults] != HEALTHY.index).mean()   # any fault label on a faulty joint
     assert detected >= MIN_FAULT_DETECTION, detected
+
+
+def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
+    """Two processes over DDS: healthy -> F10 on every joint; a fault on one joint -> its
+    label within the delay bound while the others stay F10; STALE when the stream stops."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fault_monitor.fault_label_msg import labels_by_joint, level_int, time_ns
+
+    onset_s, fault_joint, fault = 6.0, "wrist3_joint", "F7"
+    schedule = tmp_path / "schedule.yaml"
+    schedule.write_text(f"faults:\n  - {{at: {onset_s}, joint: {fault_joint}, label: {fault}}}\n")
+    monitor = processes.start([executable("monitor")], ros_env)
+    assert wait_for(lambda: "monitoring" in processes.output(monitor), 60), processes.output(monitor)
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    labels = []
+    try:
+        node = rclpy.create_node("shipped_model_listener", context=context)
+        node.create_subscription(DiagnosticArray, "fault_label", labels.append, 100)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        sim = processes.start([executable("sim_joint"), "--ros-args", "-p", f"schedule:={schedule}",
+                               "-p", "duration:=11.0"], ros_env)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and sim.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        assert sim.returncode == 0, processes.output(sim)
+        stop_seen = time.monotonic()
+        while time.monotonic() - stop_seen < 3.0:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        rclpy.try_shutdown(context=context)
+    classified = [m for m in labels if level_int(m.status[0].level) != 3]
+    assert classified, "no /fault_label from the monitor"
+    t0 = time_ns(classified[0].header.stamp)  # the first hop, within 50 ms of the stream's start
+    relative = [((time_ns(m.header.stamp) - t0) / 1e9, labels_by_joint(m)) for m in classified]
+    before = [lab for t, lab in relative if 3.0 <= t < onset_s - 0.2]
+    assert before and all(l is not None and l.code == "F10" for lab in before for l in lab.values()), \
+        "healthy arm: every joint should be F10 before the fault"
+    after = [(t, lab) for t, lab in relative if t >= onset_s]
+    hit = [t for t, lab in after if lab[fault_joint] is not None and lab[fault_joint].code == fault]
+    assert hit and hit[0] - onset_s <= 1.5, f"{fault} on {fault_joint} not labelled within 1.5 s"
+    others = [l.code for t, lab in after for j, l in lab.items() if j != fault_joint and l is not None]
+    assert set(others) == {"F10"}, f"bystanders labelled {set(others) - {'F10'}}"
+    assert any(all(level_int(s.level) == 3 for s in m.status) for m in labels[-20:]), "no STALE after the stop"
