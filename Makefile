@@ -43,7 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_replay.py
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
-MODEL_ARGS := --window 512 --epochs 25 --max-per-class 1500 --patience 6 --seed 0
+MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 5 --seed 0
 model: $(STAMP)
 	test -f data/generalization/dataset.json || \
 	  $(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
