@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_sim.py
 	$(BIN)/python bench/bench_monitor.py
 	$(BIN)/python bench/bench_replay.py
+	$(BIN)/python bench/bench_dashboards.py
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
 MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 5 --seed 0

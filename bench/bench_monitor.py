@@ -37,11 +37,12 @@ from sim_joint.simulator import ArmSimulator, NoiseConfig, ScheduledFault, SimCo
 MS = 1_000_000
 
 BARE = r"""
-import rclpy, sys
+import rclpy, signal, sys
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-rclpy.init()
+from rclpy.signals import SignalHandlerOptions
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 node = rclpy.create_node("bare_subscriber")
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 count = [0]
@@ -50,10 +51,12 @@ def on_msg(msg):
 node.create_subscription(JointState, "joint_states", on_msg, qos)
 node.create_subscription(JointState, "joint_commands", on_msg, qos)
 ex = EventsExecutor(); ex.add_node(node)
-try:
-    ex.spin()
-except BaseException:
-    pass
+# spin_once slices, as the monitor's run_node: EventsExecutor.spin() busy-waits in rclpy 7.1
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+while not stop:
+    ex.spin_once(timeout_sec=0.1)
 """
 
 LISTENER = r"""

@@ -1,0 +1,132 @@
+"""`dashboard`: the live status page of the fault monitor, on http://127.0.0.1:<port>/ (default 8080).
+
+A tile per joint (label, level colour, confidence, since when), live charts of the chosen
+joint's confidence and of its fused signal (Eq. 12 with the shipped model's coefficients,
+thinned to fused_rate_hz), and the log of label changes, updated over a WebSocket from
+/fault_label, /joint_states and /joint_commands. One page, no external assets.
+    dashboard --ros-args -p port:=8080
+"""
+
+from __future__ import annotations
+
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from fault_monitor.dashboard_page import StatusPageServer
+from fault_monitor.dashboard_ros import counters_status, subscription_qos
+from fault_monitor.dashboard_runtime import lower_priority
+from fault_monitor.dashboard_status import LiveStatus, load_fusion
+from fault_monitor.dashboard_streams import StreamPlanError, normalize_topic
+from fault_monitor.ros_main import StartupError, run_node
+from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
+                                      positive)
+
+
+def _topic(value: object) -> str | None:
+    try:
+        normalize_topic(str(value))
+    except StreamPlanError as exc:
+        return str(exc)
+    return None
+
+
+PARAMETERS = [
+    ParamSpec("port", 8080, "TCP port on 127.0.0.1 (0: any free port, logged)", in_range(0, 65535), read_only=True),
+    ParamSpec("label_topic", "/fault_label", "the monitor's labels", _topic, read_only=True),
+    ParamSpec("states_topic", "/joint_states", "sensor position and measured torque", _topic, read_only=True),
+    ParamSpec("commands_topic", "/joint_commands", "reference position", _topic, read_only=True),
+    ParamSpec("fused_rate_hz", 50.0, "samples per second of the fused-signal chart", in_range(0.1, 1000.0),
+              read_only=True),
+    ParamSpec("update_rate_hz", 10.0, "how often the page is updated", in_range(0.5, 100.0), read_only=True),
+    ParamSpec("model_info", "", "model metadata with the fusion coefficients (empty: the shipped "
+              "models/dcnn.json, or Fusion() defaults before a model exists)", read_only=True),
+    ParamSpec("history", 200, "label changes kept for the log", in_range(1, 100_000), read_only=True),
+    ParamSpec("discovery_period", 0.5, "seconds between checks for publishers and open pages", positive,
+              read_only=True),
+    ParamSpec("niceness", 19, "CPU priority of this process, 0 (normal) .. 19 (lowest): a viewer must not slow "
+              "the monitor down", in_range(0, 19), read_only=True),
+    ParamSpec("diagnostics_period", 1.0, "seconds between the page's own status on /diagnostics (viewers, "
+              "bad client messages; 0: none)", non_negative, read_only=True),
+]
+
+
+class DashboardNode(Node):
+    """Feeds LiveStatus from ROS and serves it; the 1 kHz streams only while a page is open."""
+
+    def __init__(self) -> None:
+        super().__init__("dashboard")
+        values = declare(self, PARAMETERS)
+        problem = first_problem(PARAMETERS, values)
+        if problem:
+            raise StartupError(f"parameter {problem}")
+        try:
+            fusion, fusion_joints, source = load_fusion(str(values["model_info"]) or None)
+        except (FileNotFoundError, ValueError) as exc:
+            raise StartupError(str(exc)) from None
+        self.live = LiveStatus(fusion, fusion_joints, source, float(values["fused_rate_hz"]),
+                               history=int(values["history"]))
+        self.label_topic = normalize_topic(str(values["label_topic"]))
+        self.stream_topics = {normalize_topic(str(values["states_topic"])): self.live.on_joint_states,
+                              normalize_topic(str(values["commands_topic"])): self.live.on_joint_commands}
+        self.page = StatusPageServer(self.live, int(values["port"]), self.get_logger(),
+                                     update_period_s=1.0 / float(values["update_rate_hz"]))
+        try:
+            self.page.start()
+        except OSError as exc:
+            raise StartupError(f"cannot listen on 127.0.0.1:{values['port']}: {exc.strerror or exc}") from None
+        except FileNotFoundError as exc:
+            raise StartupError(str(exc)) from None
+        self._label_subscription = None
+        self._stream_subscriptions: dict[str, object] = {}
+        self._reported: dict = {}
+        self.create_timer(float(values["discovery_period"]), self._on_discovery)
+        if float(values["diagnostics_period"]) > 0:
+            self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+            self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
+        self._on_discovery()
+        lower_priority(int(values["niceness"]))  # after the servers started their threads
+        self.get_logger().info(f"status page on http://127.0.0.1:{self.page.port}/ (fusion: {source})")
+
+    def _on_discovery(self) -> None:
+        if self._label_subscription is None:
+            qos = subscription_qos(self.get_publishers_info_by_topic(self.label_topic), depth=10)
+            if qos is not None:
+                self._label_subscription = self.create_subscription(DiagnosticArray, self.label_topic,
+                                                                    self.live.on_fault_label, qos)
+                self.get_logger().info(f"subscribed to {self.label_topic}")
+        viewers = self.page.client_count()
+        for topic, callback in self.stream_topics.items():
+            if viewers and topic not in self._stream_subscriptions:
+                qos = subscription_qos(self.get_publishers_info_by_topic(topic), best_effort=True)
+                if qos is not None:
+                    self._stream_subscriptions[topic] = self.create_subscription(JointState, topic, callback, qos,
+                                                                                 raw=True)
+            elif not viewers and topic in self._stream_subscriptions:
+                self.destroy_subscription(self._stream_subscriptions.pop(topic))
+
+    def _on_diagnostics(self) -> None:
+        sampler = self.live.sampler
+        counters = {"viewers": self.page.client_count(), "port": self.page.port, "problems": self.page.problems,
+                    "label_messages": self.live.label_messages, "fused_unusable": sampler.unusable,
+                    "fused_problem": sampler.problem or "", "fusion": self.live.fusion_info["source"]}
+        status = counters_status(f"{self.get_name()}: page", counters, self._reported, ("problems", "fused_unusable"),
+                                 f"{counters['viewers']} viewer(s) on http://127.0.0.1:{self.page.port}/")
+        self._reported = counters
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(msg)
+
+    def stop(self) -> None:
+        self.page.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    handle_help("dashboard", __doc__.split("\n\n")[0], PARAMETERS, argv)
+    return run_node("dashboard", DashboardNode, argv, on_stop=lambda node: node.stop())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

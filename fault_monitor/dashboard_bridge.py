@@ -1,0 +1,174 @@
+"""`dashboard_bridge`: ROS topics live to Foxglove / Lichtblick over the Foxglove WebSocket protocol.
+
+Serves ws://127.0.0.1:<port> (default 8765) to clients offering foxglove.websocket.v1
+(Lichtblick, older Foxglove) or foxglove.sdk.v1 (current Foxglove, through foxglove-sdk).
+Every forwarded topic is advertised with its ros2msg schema and streamed as the CDR bytes
+rclpy received, never decoded and re-encoded. Telemetry (/joint_states, /joint_commands)
+is read best-effort and can be thinned for plots (decimate_hz); /fault_label,
+/diagnostics and /fault_truth are read as published and never thinned.
+    dashboard_bridge --ros-args -p decimate_hz:=100.0
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import asdict
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+from fault_monitor.dashboard_foxglove import DEFAULT_CLIENT_BUFFER, FoxgloveServer
+from fault_monitor.dashboard_ros import (TopicForwarder, counters_status, resolve_type,
+                                        subscription_qos)
+from fault_monitor.dashboard_runtime import lower_priority
+from fault_monitor.dashboard_streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
+                                             StreamPlanError, has_leading_header)
+from fault_monitor.msg_types import MessageTypeError, message_class, message_definition
+from fault_monitor.ros_main import StartupError, run_node
+from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
+                                      positive)
+
+
+def _topic_list(value: object) -> str | None:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        return f"must be a list of topic names, got {value!r}"
+    return None
+
+
+PARAMETERS = [
+    ParamSpec("port", 8765, "TCP port on 127.0.0.1 (0: any free port, logged)", in_range(0, 65535), read_only=True),
+    ParamSpec("topics", list(DEFAULT_TOPICS), "topics to forward", _topic_list, read_only=True),
+    ParamSpec("decimate_topics", list(HIGH_RATE_TOPICS), "telemetry topics: read best-effort and thinned to "
+              "decimate_hz (never /fault_label, /diagnostics, /fault_truth)", _topic_list, read_only=True),
+    ParamSpec("decimate_hz", 0.0, "at most this many messages per second of header time on each of "
+              "decimate_topics (0: forward every message)", non_negative, read_only=True),
+    ParamSpec("serve_sdk_clients", True, "serve foxglove.sdk.v1 clients through foxglove-sdk (false: this node "
+              "serves them itself, same wire protocol)", read_only=True),
+    ParamSpec("server_name", "fault_monitor", "name shown by Foxglove", read_only=True),
+    ParamSpec("discovery_period", 0.5, "seconds between checks of the ROS graph (new topics, publishers, "
+              "viewers)", positive, read_only=True),
+    ParamSpec("max_client_buffer_mb", DEFAULT_CLIENT_BUFFER / 2**20, "MiB queued for one client before its "
+              "messages are dropped", positive, read_only=True),
+    ParamSpec("niceness", 19, "CPU priority of this process, 0 (normal) .. 19 (lowest): a viewer must not slow "
+              "the monitor down", in_range(0, 19), read_only=True),
+    ParamSpec("diagnostics_period", 1.0, "seconds between the bridge's own status on /diagnostics (clients, "
+              "bad client messages, drops; 0: none)", non_negative, read_only=True),
+]
+
+
+class DashboardBridgeNode(Node):
+    """Forwards the plan's topics to a FoxgloveServer, subscribing only while clients watch."""
+
+    def __init__(self) -> None:
+        super().__init__("dashboard_bridge")
+        values = declare(self, PARAMETERS)
+        problem = first_problem(PARAMETERS, values)
+        if problem:
+            raise StartupError(f"parameter {problem}")
+        try:
+            self.plan = StreamPlan.build(list(values["topics"]), list(values["decimate_topics"]),
+                                         float(values["decimate_hz"]))
+        except StreamPlanError as exc:
+            raise StartupError(str(exc)) from None
+        self.server = FoxgloveServer(str(values["server_name"]), int(values["port"]), self.get_logger(),
+                                     serve_sdk=bool(values["serve_sdk_clients"]),
+                                     max_client_buffer=int(float(values["max_client_buffer_mb"]) * 2**20))
+        try:
+            self.server.start()
+        except OSError as exc:
+            raise StartupError(f"cannot listen on 127.0.0.1:{values['port']}: {exc.strerror or exc}") from None
+        self._advertised: dict[str, tuple[int, str]] = {}      # topic -> (channel id, type)
+        self._ros_subscriptions: dict[str, object] = {}
+        self._forwarders: dict[str, TopicForwarder] = {}
+        self._warned: set[str] = set()
+        self._reported: dict = {}
+        self.create_timer(float(values["discovery_period"]), self._on_discovery)
+        if float(values["diagnostics_period"]) > 0:
+            self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+            self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
+        self._on_discovery()
+        lower_priority(int(values["niceness"]))  # after the servers started their threads
+        thinned = f"; {', '.join(self.plan.decimated)} thinned to <= {self.plan.decimate_hz:g} Hz" \
+            if self.plan.decimate_hz > 0 else ""
+        self.get_logger().info(f"Foxglove WebSocket on ws://127.0.0.1:{self.server.port} "
+                               f"(foxglove.websocket.v1 + foxglove.sdk.v1): {', '.join(self.plan.topics)}{thinned}")
+
+    # -- graph --------------------------------------------------------------------------
+    def _on_discovery(self) -> None:
+        graph = dict(self.get_topic_names_and_types())
+        demand = self.server.demand()
+        for topic in self.plan.topics:
+            self._refresh_channel(topic, graph.get(topic))
+            self._refresh_subscription(topic, demand.get(topic, 0))
+
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warning(text)
+
+    def _refresh_channel(self, topic: str, graph_types: list[str] | None) -> None:
+        type_name, warning = resolve_type(topic, graph_types, KNOWN_TYPES)
+        if warning:
+            self._warn_once(f"types:{topic}", warning)
+        current = self._advertised.get(topic)
+        if type_name is None or (current is not None and current[1] == type_name):
+            return
+        if current is not None:
+            self.get_logger().warning(f"{topic} changed type {current[1]} -> {type_name}; re-advertising")
+            self._drop_subscription(topic)
+            self.server.remove_channel(current[0])
+            del self._advertised[topic]
+        try:
+            definition = message_definition(type_name)
+            message_class(type_name)
+        except MessageTypeError as exc:
+            self._warn_once(f"schema:{topic}:{type_name}", f"not forwarding {topic}: {exc}")
+            return
+        channel_id = self.server.add_channel(topic, type_name, definition)
+        self._advertised[topic] = (channel_id, type_name)
+        self._forwarders[topic] = TopicForwarder(self.server.publish, channel_id, self.plan.decimator_for(topic),
+                                                 stamped=has_leading_header(definition))
+
+    def _refresh_subscription(self, topic: str, viewers: int) -> None:
+        if topic not in self._advertised:
+            return
+        if viewers and topic not in self._ros_subscriptions:
+            qos = subscription_qos(self.get_publishers_info_by_topic(topic), best_effort=topic in self.plan.decimated)
+            if qos is None:
+                return  # nobody publishes it yet: the QoS to match is unknown
+            type_name = self._advertised[topic][1]
+            self._ros_subscriptions[topic] = self.create_subscription(
+                message_class(type_name), topic, self._forwarders[topic].on_message, qos, raw=True)
+            self.get_logger().info(f"subscribed to {topic} ({viewers} viewer(s); {qos.reliability.name.lower()}, "
+                                   f"{qos.durability.name.lower()})")
+        elif not viewers and topic in self._ros_subscriptions:
+            self._drop_subscription(topic)
+            self.get_logger().info(f"unsubscribed from {topic} (no viewers)")
+
+    def _drop_subscription(self, topic: str) -> None:
+        subscription = self._ros_subscriptions.pop(topic, None)
+        if subscription is not None:
+            self.destroy_subscription(subscription)
+
+    def _on_diagnostics(self) -> None:
+        counters = asdict(self.server.stats) | {"port": self.server.port,
+                                                "subscribed_topics": " ".join(sorted(self._ros_subscriptions))}
+        stats = self.server.stats
+        status = counters_status(f"{self.get_name()}: clients", counters, self._reported, ("problems", "dropped"),
+                                 f"{stats.clients} Foxglove client(s) ({stats.sdk_clients} foxglove.sdk.v1)")
+        self._reported = counters
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(msg)
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    handle_help("dashboard_bridge", __doc__.split("\n\n")[0], PARAMETERS, argv)
+    return run_node("dashboard_bridge", DashboardBridgeNode, argv, on_stop=lambda node: node.stop())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
