@@ -25,7 +25,7 @@ import numpy as np
 
 from common import BIN, Domain, cpu_seconds, print_table, start, stop, write_results
 
-from fault_monitor.labels import FAULTS, HEALTHY, LABELS, get_label
+from fault_monitor.labels import FAULTS, get_label
 from fault_monitor.model_io import load_model
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.scoring import Scorer
@@ -202,7 +202,7 @@ def main() -> None:
                 rows += [
                     {"figure": f"monitor CPU ({executor} executor)", "value": f"{100 * r['monitor_cpu']:.1f}",
                      "unit": "% of one core"},
-                    {"figure": f"bare subscriber CPU (events, same run)", "value": f"{100 * r['bare_cpu']:.1f}",
+                    {"figure": "bare subscriber CPU (events, same run)", "value": f"{100 * r['bare_cpu']:.1f}",
                      "unit": "% of one core"},
                     {"figure": f"monitor / bare subscriber ({executor})",
                      "value": f"{r['monitor_cpu'] / r['bare_cpu']:.2f}", "unit": "ratio (goal <= 1.3)"},

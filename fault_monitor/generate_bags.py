@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-import yaml
 
 from fault_monitor.bag import BagError, BagWriter
 from fault_monitor.bag.writer import DEFAULT_COMPRESSION_LEVEL
@@ -45,7 +44,7 @@ from fault_monitor.version import code_version
 from sim_joint.faults import JointFault
 from sim_joint.messages import TruthTracker, joint_state
 from sim_joint.robot import JOINT_NAMES
-from sim_joint.schedule import ScheduleError, parse_schedule
+from sim_joint.schedule import ScheduleError, parse_schedule, read_yaml
 from sim_joint.simulator import SAMPLE_PERIOD_S, ArmSimulator, NoiseConfig, ScheduledFault, SimConfig, Streams
 from sim_joint.trajectory import SineTrajectory
 
@@ -143,18 +142,7 @@ def parse_scenario(data: object, name: str, source: str) -> Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the scenario ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or " ".join(str(exc).split())
-        raise ScenarioError(f"{path}: not valid YAML ({where}{problem})") from None
-    return parse_scenario(data, path.stem, str(path))
+    return parse_scenario(read_yaml(path, "scenario", ScenarioError), path.stem, str(path))
 
 
 def scenario_files(directory: str | Path | None = None) -> list[Path]:

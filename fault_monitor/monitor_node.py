@@ -30,7 +30,8 @@ from fault_monitor.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, torch_threads
 from fault_monitor.verdict import JointVerdict
 from fault_monitor.ros_main import StartupError, run_node
-from fault_monitor.ros_params import ParamSpec, declare, first_problem, handle_help, in_range, positive
+from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, positive,
+                                      reject_reason)
 
 # Reliable, like sim_joint and ros2_control's joint_state_broadcaster; deep enough to ride
 # out a scheduling hiccup at 1 kHz without the middleware dropping samples.
@@ -156,12 +157,9 @@ class MonitorNode(Node):
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {}
         for p in params:
-            spec = next((s for s in PARAMETERS if s.name == p.name), None)
-            if spec is None:
-                return SetParametersResult(successful=False, reason=f"unknown parameter {p.name!r}")
-            reason = spec.check(p.value)
+            reason = reject_reason(PARAMETERS, p.name, p.value)
             if reason:
-                return SetParametersResult(successful=False, reason=f"{p.name}: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
             if p.name in RUNTIME:
                 changes[RUNTIME[p.name]] = p.value
         if changes:

@@ -65,6 +65,15 @@ def first_problem(specs: list[ParamSpec], values: dict[str, object]) -> str | No
     return None
 
 
+def reject_reason(specs: list[ParamSpec], name: str, value: object) -> str | None:
+    """Why `name := value` is refused at run time (unknown or invalid), or None."""
+    spec = next((s for s in specs if s.name == name), None)
+    if spec is None:
+        return f"unknown parameter {name!r}"
+    reason = spec.check(value)
+    return f"{name}: {reason}" if reason else None
+
+
 def handle_help(prog: str, summary: str, specs: list[ParamSpec], argv: list[str] | None = None) -> None:
     """Print usage and the parameter table and exit when --help/-h is given (no ROS needed)."""
     args = list(sys.argv[1:] if argv is None else argv)

@@ -25,7 +25,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from fault_monitor.ros_main import StartupError, run_node
-from fault_monitor.ros_params import ParamSpec, declare, first_problem, handle_help, in_range, non_negative, positive
+from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
+                                      positive, reject_reason)
 from sim_joint.faults import JointFault
 from sim_joint.messages import TruthTracker, joint_state
 from sim_joint.robot import HOME, JOINT_NAMES, MAX_PAYLOAD_KG
@@ -143,12 +144,9 @@ class SimJointNode(Node):
                 if fault is not None:
                     accepted.append((self.names.index(joint), fault))
                 continue
-            spec = next((s for s in PARAMETERS if s.name == p.name), None)
-            if spec is None:
-                return SetParametersResult(successful=False, reason=f"unknown parameter {p.name!r}")
-            reason = spec.check(p.value)
+            reason = reject_reason(PARAMETERS, p.name, p.value)
             if reason:
-                return SetParametersResult(successful=False, reason=f"{p.name}: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
             if p.name == "speed":
                 self.speed = float(p.value)
         self._pending.extend(accepted)

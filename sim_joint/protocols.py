@@ -15,7 +15,7 @@ generalization  Randomised trajectories (amplitude, frequency, phase, offset), p
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

@@ -94,19 +94,24 @@ def parse_schedule(data: object, source: str = "schedule") -> list[ScheduledFaul
     return sorted(out, key=lambda e: e.time_s)
 
 
-def load_schedule(path: str | Path) -> list[ScheduledFault]:
+def read_yaml(path: str | Path, what: str, error: type[ValueError]) -> object:
+    """A YAML file's document; `error` with a one-line message naming the file otherwise."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ScheduleError(f"{path}: cannot read the fault schedule ({exc.strerror})") from None
+        raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise ScheduleError(f"{path}: not valid YAML{where} ({getattr(exc, 'problem', None) or 'parse error'})") from None
-    return parse_schedule(data, str(path))
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or " ".join(str(exc).split())
+        raise error(f"{path}: not valid YAML ({where}{problem})") from None
+
+
+def load_schedule(path: str | Path) -> list[ScheduledFault]:
+    return parse_schedule(read_yaml(path, "fault schedule", ScheduleError), str(path))
 
 
 def parse_fault_parameter(text: str, joint: int) -> JointFault:

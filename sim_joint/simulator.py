@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from fault_monitor.labels import HEALTHY, FaultLabel
+from fault_monitor.labels import FaultLabel
 from sim_joint.faults import FaultState, JointFault, HEALTHY_JOINT
 from sim_joint.robot import NUM_JOINTS, VISCOUS_FRICTION, Robot, load_robot
 from sim_joint.trajectory import SineTrajectory

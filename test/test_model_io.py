@@ -1,7 +1,6 @@
 """Saving and loading models; every refusal names the file and the problem."""
 
 import json
-import pickle
 
 import numpy as np
 import pytest

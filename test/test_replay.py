@@ -6,17 +6,16 @@ import json
 import subprocess
 import time
 
-import numpy as np
 import pytest
 
-from conftest import executable, wait_for
+from conftest import executable
 from model_fixtures import write_untrained_model
 
 from fault_monitor.bag import BagReader, BagWriter, read_bag
 from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, status_values
 from fault_monitor.model_io import load_model
 from fault_monitor.pipeline import PipelineConfig
-from fault_monitor.replay import OfflineReplay, replay_offline
+from fault_monitor.replay import OfflineReplay
 from sim_joint.messages import joint_state
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig

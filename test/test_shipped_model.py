@@ -6,14 +6,12 @@ from __future__ import annotations
 import json
 import time
 
-import numpy as np
 import pytest
 
 from conftest import REPO, executable, wait_for
 
-from fault_monitor.dataset import Dataset
 from fault_monitor.evaluate import evaluate
-from fault_monitor.labels import HEALTHY, get_label
+from fault_monitor.labels import HEALTHY
 from fault_monitor.model_io import load_model
 from sim_joint.generate_dataset import generate
 
