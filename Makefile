@@ -44,7 +44,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_dashboards.py
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
-MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 5 --seed 0
+MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
 model: $(STAMP)
 	test -f data/generalization/dataset.json || \
 	  $(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization

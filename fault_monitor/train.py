@@ -24,7 +24,7 @@ from fault_monitor.fusion import MODES, Fusion
 from fault_monitor.labels import NUM_CLASSES
 from fault_monitor.metrics import per_class_table, plot_curves, summarize
 from fault_monitor.model_io import save_model
-from fault_monitor.training import TrainConfig, fit, normalisation, predict_logits
+from fault_monitor.training import History, TrainConfig, fit, normalisation, predict_logits
 from fault_monitor.version import code_version
 from fault_monitor.windows import build_windows
 
@@ -39,27 +39,36 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     dataset = Dataset(data)
     fusion = Fusion(mode=mode)
     windows = build_windows(dataset, window, hop, fusion, split_seed=config.seed, context=context)
-    train, val, test = windows.of_split("train"), windows.of_split("val"), windows.of_split("test")
+    train, val = windows.of_split("train"), windows.of_split("val")
     if not len(train) or not len(val):
         raise DatasetError(f"{data}: needs training and validation windows (have {len(train)} and {len(val)})")
     model = DCNN(window, train.channels, NUM_CLASSES)
     centre, scale = normalisation(train, seed=config.seed)
     model.set_normalisation(torch.from_numpy(centre), torch.from_numpy(scale))
     history = fit(model, train, val, config)
+    return describe_and_save(model, dataset, windows, history, config, hop, mode, context, out, command)
+
+
+def describe_and_save(model: DCNN, dataset: Dataset, windows, history: History, config: TrainConfig, hop: int,
+                      mode: str, context: bool, out: Path, command: str) -> dict:
+    """After training: the operating point, test-split metrics, the metadata, the files."""
+    train, val, test = windows.of_split("train"), windows.of_split("val"), windows.of_split("test")
     operating_point = choose_operating_point(model, train, val)
     log_prior = operating_point["alpha"] * np.log(np.asarray(operating_point["class_prior"]))
     test_summary = None
     if len(test):
         test_logits = predict_logits(model, test) + log_prior
         test_summary = summarize(test.label, test_logits.argmax(1))
-    joint_names = dataset.header.get("joint_names", [])
+        test_summary["raw_network"] = summarize(test.label, (test_logits - log_prior).argmax(1))
+    fusion = Fusion(mode=mode)
+    window = model.window
     meta = {
         "architecture": "DCNN", "window": window, "channels": train.channels, "context": context, "hop_train": hop,
-        "sample_rate_hz": 1000, "joint_names": joint_names, "fusion": fusion.to_dict(),
-        "normalisation": {"centre": centre.tolist(), "scale": scale.tolist(), "kind": "median/MAD, then asinh",
-                          "computed_on": f"{min(len(train), 4000)} training windows"},
+        "sample_rate_hz": 1000, "joint_names": dataset.header.get("joint_names", []), "fusion": fusion.to_dict(),
+        "normalisation": {"centre": model.mean.tolist(), "scale": model.std.tolist(),
+                          "kind": "median/MAD, then asinh", "computed_on": f"{min(len(train), 4000)} training windows"},
         "protocol": dataset.protocol,
-        "dataset": {"path": str(data), "seed": dataset.seed, "episodes": len(dataset),
+        "dataset": {"path": str(dataset.root), "seed": dataset.seed, "episodes": len(dataset),
                     "code_version": dataset.header.get("code_version"),
                     "windows": {"train": len(train), "val": len(val), "test": len(test)},
                     "split": windows.info.get("split"), "min_label_fraction": windows.info.get("min_label_fraction")},
