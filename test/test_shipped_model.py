@@ -17,10 +17,11 @@ from sim_joint.generate_dataset import generate
 
 UNSEEN_SEED = 20261212  # never used to generate training data (the shipped model: seed 1)
 
-# Measured on this seed with the shipped model (models/README.md); the test guards against a
-# regression. The issue's target (>= 98 %) is NOT met: README "What we learned" says why.
-MIN_WINDOW_ACCURACY = 0.0
-MIN_FAULT_DETECTION = 0.0
+# Measured with the shipped model on these 30 episodes: 95.0 % of windows right, 79.4 % of the
+# faulty joints' windows given some fault label. The test guards against a regression below
+# that. The issue's target (>= 98 %) is NOT met: README "What we learned" and models/README.md.
+MIN_WINDOW_ACCURACY = 0.93
+MIN_FAULT_DETECTION = 0.75
 
 
 @pytest.fixture(scope="module")
@@ -58,24 +59,32 @@ def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile
 
-    from fault_monitor.fault_label_msg import labels_by_joint, level_int, time_ns
+    from fault_monitor.fault_label_msg import labels_by_joint, level_int, parse_stamp, status_values, time_ns
 
-    onset_s, fault_joint, fault = 6.0, "wrist3_joint", "F7"
+    # The monitor's first window is full about 1 s after DDS discovery matched it with the
+    # simulator (up to a few seconds under load), hence a late onset.
+    onset_s, fault_joint, fault = 8.0, "wrist3_joint", "F7"
     schedule = tmp_path / "schedule.yaml"
     schedule.write_text(f"faults:\n  - {{at: {onset_s}, joint: {fault_joint}, label: {fault}}}\n")
     monitor = processes.start([executable("monitor")], ros_env)
     assert wait_for(lambda: "monitoring" in processes.output(monitor), 60), processes.output(monitor)
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
-    labels = []
+    labels, truth = [], []
     try:
         node = rclpy.create_node("shipped_model_listener", context=context)
         node.create_subscription(DiagnosticArray, "fault_label", labels.append, 100)
+        node.create_subscription(DiagnosticArray, "fault_truth", truth.append,
+                                 QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        discovered = time.monotonic() + 30
+        while not labels and time.monotonic() < discovered:  # the monitor's STALE messages: matched
+            executor.spin_once(timeout_sec=0.05)
         sim = processes.start([executable("sim_joint"), "--ros-args", "-p", f"schedule:={schedule}",
-                               "-p", "duration:=11.0"], ros_env)
+                               "-p", "duration:=13.0"], ros_env)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and sim.poll() is None:
             executor.spin_once(timeout_sec=0.05)
@@ -85,16 +94,18 @@ def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
             executor.spin_once(timeout_sec=0.05)
     finally:
         rclpy.try_shutdown(context=context)
-    classified = [m for m in labels if level_int(m.status[0].level) != 3]
-    assert classified, "no /fault_label from the monitor"
-    t0 = time_ns(classified[0].header.stamp)  # the first hop, within 50 ms of the stream's start
-    relative = [((time_ns(m.header.stamp) - t0) / 1e9, labels_by_joint(m)) for m in classified]
-    before = [lab for t, lab in relative if 3.0 <= t < onset_s - 0.2]
-    assert before and all(l is not None and l.code == "F10" for lab in before for l in lab.values()), \
-        "healthy arm: every joint should be F10 before the fault"
-    after = [(t, lab) for t, lab in relative if t >= onset_s]
+    onsets = [parse_stamp(status_values(s)["since"]) for m in truth for s in m.status
+              if s.name == fault_joint and status_values(s)["label"] == fault]
+    assert onsets, "the injected fault never appeared on /fault_truth"
+    onset = onsets[0]
+    classified = [(time_ns(m.header.stamp), labels_by_joint(m)) for m in labels if level_int(m.status[0].level) != 3]
+    before = [lab for t, lab in classified if onset - 2.0e9 <= t < onset - 0.2e9]
+    wrong = " ".join(f"{(t - onset) / 1e9:.2f}:{j}={l.code if l else None}" for t, lab in classified
+                     if onset - 2.0e9 <= t < onset - 0.2e9 for j, l in lab.items() if l is None or l.code != "F10")
+    assert before and not wrong, f"healthy arm: every joint should be F10 before the fault ({wrong[:300]})"
+    after = [(t, lab) for t, lab in classified if t >= onset]
     hit = [t for t, lab in after if lab[fault_joint] is not None and lab[fault_joint].code == fault]
-    assert hit and hit[0] - onset_s <= 1.5, f"{fault} on {fault_joint} not labelled within 1.5 s"
-    others = [l.code for t, lab in after for j, l in lab.items() if j != fault_joint and l is not None]
-    assert set(others) == {"F10"}, f"bystanders labelled {set(others) - {'F10'}}"
+    assert hit and (hit[0] - onset) / 1e9 <= 1.5, f"{fault} on {fault_joint} not labelled within 1.5 s"
+    others = {l.code for t, lab in after for j, l in lab.items() if j != fault_joint and l is not None}
+    assert others == {"F10"}, f"bystanders labelled {others - {'F10'}}"
     assert any(all(level_int(s.level) == 3 for s in m.status) for m in labels[-20:]), "no STALE after the stop"
