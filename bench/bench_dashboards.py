@@ -69,7 +69,7 @@ async def run_clients(bridge_url: str, page_url: str, count: int, seconds: float
     while time.monotonic() - start_time < seconds:
         await asyncio.sleep(0.25)
         for i, client in enumerate(foxglove):
-            received[i] += client.drain()
+            received[i] += len(client.drain())
     elapsed = time.monotonic() - start_time
     usage = resource.getrusage(resource.RUSAGE_SELF)
     cpu_s = usage.ru_utime + usage.ru_stime - cpu_at_start

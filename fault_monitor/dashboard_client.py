@@ -111,13 +111,12 @@ class FoxgloveClient:
                 raise TimeoutError(f"no status containing {contains!r} within {timeout} s: {self.statuses}")
             await asyncio.sleep(0.02)
 
-    def drain(self) -> int:
-        """Discard queued messages; returns how many there were."""
-        n = 0
+    def drain(self) -> list[tuple[str, int, bytes]]:
+        """Take every queued message: (topic, receive time ns, CDR payload)."""
+        out = []
         while not self._messages.empty():
-            self._messages.get_nowait()
-            n += 1
-        return n
+            out.append(self._messages.get_nowait())
+        return out
 
     async def close(self) -> None:
         await self.ws.close()

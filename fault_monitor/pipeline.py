@@ -31,8 +31,9 @@ from fault_monitor.verdict import JointVerdict, State
 
 SAMPLE_PERIOD_NS = 1_000_000
 STREAMS = ("joint_states", "joint_commands")
+RESTART_GRACE_NS = 2_000_000_000   # arrival time after a restart during which old-base samples are dropped
 REJECT_REASONS = ("zero_stamp", "length_mismatch", "non_finite", "missing_effort", "missing_position",
-                  "duplicate_stamp", "too_old")
+                  "duplicate_stamp", "too_old", "before_restart")
 
 
 @dataclass(frozen=True)
@@ -133,6 +134,11 @@ class MonitorPipeline:
         self.last_state = -1          # highest sample index seen per stream
         self.last_command = -1
         self.next_boundary = -1       # next hop boundary (sample index) to classify
+        # After a restart, samples of the old time base may still be queued on the other
+        # stream's subscription: for a short while they are dropped (and counted), else
+        # they would look like a second restart once the new time base arrives.
+        self.old_base_floor = -1
+        self.old_base_until_ns = 0
         self.tracks = [JointTrack() for _ in self.joints]
 
     # -- ingestion -------------------------------------------------------------------
@@ -248,13 +254,24 @@ class MonitorPipeline:
         # A source restart: a sample far behind the newest one seen. Write what came before
         # it, reset, and go on with the new time base.
         newest = max(self.last_state, self.last_command)
+        tolerance = int(self.config.reset_after_s * 1000)
+        if self.old_base_floor >= 0:
+            old_base = (index >= self.old_base_floor) & (index > newest + tolerance) & (arrival <= self.old_base_until_ns)
+            if old_base.any():
+                counters.rejected["before_restart"] += int(old_base.sum())
+                keep = ~old_base
+                index, rows, arrival = index[keep], [a[keep] for a in rows], arrival[keep]
+                if not index.size:
+                    return 0
         before = np.maximum.accumulate(np.concatenate(([newest], index)))[:-1]
-        restart = (before >= 0) & (index < before - self.config.reset_after_s * 1000)
+        restart = (before >= 0) & (index < before - tolerance)
         if restart.any():
             r = int(np.argmax(restart))
             written = self._write_rows(stream, index[:r], cols, [a[:r] for a in rows], arrival[:r], counters)
             self.time_resets += 1
             self.reset()
+            self.old_base_floor = int(before[r]) - tolerance
+            self.old_base_until_ns = int(arrival[r]) + RESTART_GRACE_NS
             return written + self._write_rows(stream, index[r:], cols, [a[r:] for a in rows], arrival[r:], counters)
         is_state = stream == "joint_states"
         last = self.last_state if is_state else self.last_command

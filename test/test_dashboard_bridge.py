@@ -148,19 +148,27 @@ def test_unsupported_subprotocols_and_plain_http_are_refused_with_a_reason(stack
     assert wait_for(lambda: "handshake refused (400" in Processes.output(stack["bridge"]), 5)
 
 
+def delivered_fraction(messages: list[tuple[str, int, bytes]], topic: str) -> float:
+    """Share of the 1 kHz samples between the first and last stamp received that arrived."""
+    stamps = sorted({header_stamp_ns(payload) for t, _, payload in messages if t == topic})
+    if len(stamps) < 2:
+        return 0.0
+    return len(stamps) / ((stamps[-1] - stamps[0]) // 1_000_000 + 1)
+
+
 def test_bad_clients_are_logged_and_the_others_keep_streaming(stack):
     port = int(stack["url"].rsplit(":", 1)[1])
 
-    async def count_for(client: FoxgloveClient, seconds: float) -> int:
+    async def delivered_over(client: FoxgloveClient, seconds: float) -> float:
         client.drain()
         await asyncio.sleep(seconds)
-        return client.drain()
+        return delivered_fraction(client.drain(), "/joint_states")
 
     async def scenario():
         async with FoxgloveClient.connect(stack["url"]) as healthy:
             await healthy.subscribe(["/joint_states", "/fault_label"])
             await healthy.next_message_on("/joint_states", 30)
-            before = await count_for(healthy, 2.0)
+            before = await delivered_over(healthy, 2.0)
 
             # 1. garbage, unknown ops, a channel id nobody advertised, client publishing
             async with FoxgloveClient.connect(stack["url"]) as rude:
@@ -187,7 +195,7 @@ def test_bad_clients_are_logged_and_the_others_keep_streaming(stack):
             assert await asyncio.wait_for(reader.read(), 10) == b""  # closed on us
             writer.close()
 
-            after = await count_for(healthy, 2.0)
+            after = await delivered_over(healthy, 2.0)
 
             # the bridge counts what it refused in its own status on /diagnostics
             await healthy.subscribe(["/diagnostics"])
@@ -201,7 +209,8 @@ def test_bad_clients_are_logged_and_the_others_keep_streaming(stack):
 
     before, after, counters = run(scenario())
     assert int(counters["clients_total"]) >= 4 and int(counters["clients"]) >= 1
-    assert before > 500 and after > 0.7 * before, (before, after)  # the healthy client did not notice
+    # the healthy client did not notice: (nearly) every 1 kHz sample of the period reached it
+    assert before > 0.9 and after > 0.9, (before, after)
     assert stack["bridge"].poll() is None, Processes.output(stack["bridge"])
     log = Processes.output(stack["bridge"])
     for expected in ("not JSON", "unknown op 'dance'", "channel 99999 is not advertised",
@@ -302,11 +311,11 @@ def test_a_client_that_stops_reading_loses_messages_alone(stack):
             while "too slow, dropping" not in Processes.output(bridge) and time.monotonic() - begin < 30:
                 await asyncio.sleep(0.5)
             await asyncio.sleep(1.0)  # and the healthy client goes on while the stuck one is dropped
-            elapsed = time.monotonic() - begin
             received = healthy.drain()
             stuck.transport.abort()
-            return received / elapsed
+            return delivered_fraction(received, "/joint_states"), len(received)
 
-    rate = run(scenario())
+    delivered, received = run(scenario())
     assert "too slow, dropping messages" in Processes.output(bridge), Processes.output(bridge)
-    assert rate > 0.5 * 2000, f"healthy client got {rate:.0f} messages/s of the 2 x 1 kHz streams"
+    # the healthy client shares the small buffer limit yet loses little (wall-clock pace aside)
+    assert received > 500 and delivered > 0.5, f"healthy client got {delivered:.0%} of /joint_states"

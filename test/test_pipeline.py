@@ -169,6 +169,24 @@ def test_time_jumping_backwards_resets_the_buffers(model, streams):
     assert p.buffer_fill()[0] < 0.1
 
 
+def test_old_time_base_queued_on_the_other_stream_is_not_a_second_restart(model, streams):
+    # The states' subscription sees the restart first; commands of the old time base are
+    # still queued and arrive after it. They are dropped and counted, not taken for a
+    # second restart when the new time base's commands follow.
+    p = make(model)
+    feed(p, streams, range(400))
+    new_base = T0 - 5_000 * MS
+    for k in range(400, 420):
+        p.push_message("joint_states", new_base + k * MS, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 2)
+    for k in range(400, 420):  # late, old base
+        p.push_message("joint_commands", T0 + k * MS, JOINT_NAMES, (streams["q_ref"][k],), 3)
+    for k in range(400, 420):
+        p.push_message("joint_commands", new_base + k * MS, JOINT_NAMES, (streams["q_ref"][k],), 4)
+    assert p.time_resets == 1
+    assert p.counters["joint_commands"].rejected["before_restart"] == 20
+    assert p.counters["joint_commands"].samples == 420 * N  # 400 before, 20 after the restart
+
+
 def test_without_reference_no_fault_claims(model, streams):
     p = make(model)
     results = feed(p, streams, range(500), commands=False)

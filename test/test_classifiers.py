@@ -1,0 +1,97 @@
+"""The comparison's classifiers (fault_monitor/classifiers): the interface, and that every
+method really learns, on a tiny simulated dataset; the DCNN's block shapes for each N1."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fault_monitor.classifiers.base import WindowClassifier
+from fault_monitor.classifiers.dcnn import DCNN
+from fault_monitor.classifiers.dcnn_method import DCNNMethod
+from fault_monitor.classifiers.lenet import LeNetMethod
+from fault_monitor.classifiers.lstm import LSTMMethod
+from fault_monitor.classifiers.mlp import MLPMethod
+from fault_monitor.classifiers.svm import SVMMethod
+from fault_monitor.dataset import Dataset, append_index, write_episode, write_header
+from fault_monitor.fusion import Fusion
+from fault_monitor.labels import NUM_CLASSES
+from fault_monitor.training import TrainConfig
+from fault_monitor.windows import WindowSet, build_windows
+from sim_joint.generate_dataset import simulate
+from sim_joint.protocols import paper_episodes
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import STREAMS
+
+WINDOW = 256
+CHANCE = 1.0 / NUM_CLASSES
+# Two epochs on ~3000 training windows: far from converged, but a method that learns
+# anything is well above 10 % (measured 0.38-0.67); 0.3 is three times chance, and with
+# ~440 test windows chance would reach it with a probability far below 1e-9.
+BEATS_CHANCE = 0.3
+# One thread: on a shared 2-core machine two OpenMP threads spin-wait and run 10x slower.
+TWO_EPOCHS = TrainConfig(epochs=2, batch_size=32, patience=2, max_per_class=1000, seed=0, threads=1, progress=False)
+
+
+@pytest.fixture(scope="module")
+def tiny_windows(tmp_path_factory) -> WindowSet:
+    """The paper protocol's 10 conditions on the two gravity-loaded joints (upper arm,
+    forearm), shortened to 2 s: 20 episodes, a few seconds of simulation instead of
+    the minute a full 8 s protocol takes. Per-joint two-channel input, hop 8 (the
+    split is the paper's random one: the test only checks that learning happens)."""
+    root = Path(tmp_path_factory.mktemp("tiny_paper"))
+    write_header(root, "paper", 5, JOINT_NAMES, STREAMS, {"num_episodes": 20})
+    for spec in paper_episodes(seed=5):
+        if spec.window_joints[0] in (1, 2):
+            spec = replace(spec, duration_s=2.0)
+            append_index(root, write_episode(root, spec.to_dict(), simulate(spec)))
+    return build_windows(Dataset(root), WINDOW, 8, Fusion(mode="two_channel"), split_seed=0)
+
+
+METHODS = {
+    "SVM": lambda: SVMMethod(max_per_class=120, val_per_class=40, c_grid=(10.0,)),
+    "ANN": lambda: MLPMethod(TWO_EPOCHS),
+    "LeNet-5": lambda: LeNetMethod(TWO_EPOCHS),
+    "LSTM": lambda: LSTMMethod(TWO_EPOCHS),
+    "DCNN": lambda: DCNNMethod(TWO_EPOCHS),
+}
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_every_method_fits_a_tiny_dataset_and_beats_chance(tiny_windows, name):
+    train, val, test = (tiny_windows.of_split(s) for s in ("train", "val", "test"))
+    method: WindowClassifier = METHODS[name]()
+    assert method.name == name
+    info = method.fit(train, val, seed=0)
+    assert info["seconds"] > 0
+    probabilities = method.predict_windows(test)
+    accuracy = float((probabilities.argmax(1) == test.label).mean())
+    assert accuracy > BEATS_CHANCE, f"{name}: test accuracy {accuracy:.3f} after 2 epochs (chance {CHANCE})"
+    # the interface: (B, 10) probabilities, rows summing to 1, also for the monitor's batch of 6
+    six = method.predict_proba(test.batch(np.arange(6)))
+    assert six.shape == (6, NUM_CLASSES) and six.dtype == np.float32
+    assert np.all(six >= 0) and np.allclose(six.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_dcnn_two_epoch_training_on_a_tiny_dataset_beats_chance_clearly(tiny_windows):
+    """Issue 3's acceptance test, with the context layout the shipped model uses."""
+    windows = replace(tiny_windows, context=True)
+    train, val, test = (windows.of_split(s) for s in ("train", "val", "test"))
+    method = DCNNMethod(TWO_EPOCHS)
+    info = method.fit(train, val, seed=1)
+    assert info["epochs_run"] == 2
+    accuracy = float((method.predict_windows(test).argmax(1) == test.label).mean())
+    assert accuracy > BEATS_CHANCE, f"DCNN + context: {accuracy:.3f} after 2 epochs"
+
+
+@pytest.mark.parametrize("window", [256, 512, 1024, 2048])
+def test_dcnn_block_output_shapes_for_each_window(window):
+    """Block 1 (kernel 32, stride 4, pool 2) divides N1 by 8, every later pool by 2:
+    N1 / 256 positions x 128 filters reach the head."""
+    shapes = DCNN(window, in_channels=18).block_shapes(batch=2)
+    assert shapes == [(2, 8, window // 8), (2, 16, window // 16), (2, 32, window // 32),
+                      (2, 64, window // 64), (2, 128, window // 128), (2, 128, window // 256)]
+    assert DCNN(window).feature_size == 128 * (window // 256)
