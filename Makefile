@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench model bags dataset clean
+.PHONY: venv test demo bench compare model bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -42,6 +42,15 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_monitor.py
 	$(BIN)/python bench/bench_replay.py
 	$(BIN)/python bench/bench_dashboards.py
+
+# The classifier comparison and the N1 sweep (results/compare_*.md, seeds_dcnn.md, window_sweep.md).
+# Hours on 2 cores; resumable (finished runs are cached under data/bench_cache/).
+compare: $(STAMP)
+	test -f data/paper/dataset.json || $(BIN)/generate_dataset --protocol paper --seed 1 --out data/paper
+	test -f data/generalization/dataset.json || \
+	  $(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
+	$(BIN)/python bench/compare_methods.py --stage all
+	$(BIN)/python bench/sweep_window.py
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
 MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
