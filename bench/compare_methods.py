@@ -44,7 +44,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import pickle
 import platform
 import sys
@@ -54,10 +53,13 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
+
+from common import machine as cpu_description  # noqa: E402
 
 from fault_monitor.classifiers.base import WindowClassifier  # noqa: E402
 from fault_monitor.classifiers.dcnn_method import DCNNMethod  # noqa: E402
@@ -130,13 +132,7 @@ def command_line() -> str:
 
 
 def machine() -> str:
-    model = ""
-    try:
-        model = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                     if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{os.cpu_count()} CPUs {model}, torch {torch.__version__}, Python {platform.python_version()}"
+    return f"{cpu_description()}, torch {torch.__version__}, Python {platform.python_version()}"
 
 
 # -- windows -------------------------------------------------------------------------------

@@ -53,24 +53,22 @@ class JointFault:
 HEALTHY_JOINT = JointFault()
 
 
-def sensor_kind(fault: JointFault) -> FaultKind:
-    if fault.sensor_gain == 0.0:
+def _kind(gain: float, offset: float) -> FaultKind:
+    if gain == 0.0:
         return FaultKind.MALFUNCTION
-    if fault.sensor_gain != 1.0:
+    if gain != 1.0:
         return FaultKind.GAIN
-    if fault.sensor_offset != 0.0:
+    if offset != 0.0:
         return FaultKind.OFFSET
     return FaultKind.HEALTHY
+
+
+def sensor_kind(fault: JointFault) -> FaultKind:
+    return _kind(fault.sensor_gain, fault.sensor_offset)
 
 
 def actuator_kind(fault: JointFault) -> FaultKind:
-    if fault.actuator_gain == 0.0:
-        return FaultKind.MALFUNCTION
-    if fault.actuator_gain != 1.0:
-        return FaultKind.GAIN
-    if fault.actuator_offset != 0.0:
-        return FaultKind.OFFSET
-    return FaultKind.HEALTHY
+    return _kind(fault.actuator_gain, fault.actuator_offset)
 
 
 def label_of(fault: JointFault) -> FaultLabel:

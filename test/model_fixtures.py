@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import torch
@@ -9,7 +10,7 @@ import torch
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.fusion import Fusion
 from fault_monitor.model_input import input_channels
-from fault_monitor.model_io import save_model
+from fault_monitor.model_io import default_model_path, save_model
 from sim_joint.robot import JOINT_NAMES
 
 
@@ -24,3 +25,15 @@ def write_untrained_model(path: Path, window: int = 256, mode: str = "two_channe
                              "fusion": fusion.to_dict(), "joint_names": list(JOINT_NAMES), "protocol": "none",
                              "metrics": {}})
     return path
+
+
+def trained_model() -> Path | None:
+    """The model under test: $FAULT_MONITOR_TEST_MODEL (a candidate), else the shipped one, if it exists."""
+    path = Path(os.environ.get("FAULT_MONITOR_TEST_MODEL") or default_model_path())
+    return path if path.is_file() else None
+
+
+def monitor_model(tmp_path: Path) -> str:
+    """A trained model when there is one; otherwise an untrained one (enough where labels are not judged)."""
+    model = trained_model()
+    return str(model) if model is not None else str(write_untrained_model(tmp_path / "untrained.pt"))

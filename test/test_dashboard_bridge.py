@@ -8,18 +8,17 @@ unknown channels, not even HTTP) are each logged and leave the others streaming.
 
 import asyncio
 import json
-import os
 import re
 import socket
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 import websockets
 from rclpy.serialization import deserialize_message
 
 from conftest import Processes, executable, wait_for
+from model_fixtures import monitor_model
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -28,28 +27,12 @@ from fault_monitor.dashboard_client import FoxgloveClient
 from fault_monitor.dashboard_protocol import SUBPROTOCOL_SDK, SUBPROTOCOL_V1
 from fault_monitor.dashboard_streams import DEFAULT_TOPICS, KNOWN_TYPES, header_stamp_ns
 from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, labels_by_joint, status_values
-from fault_monitor.model_io import default_model_path
 from fault_monitor.msg_types import message_definition
 from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id
 from sim_joint.robot import JOINT_NAMES
 
 FAULTED_JOINT, INJECTED = "wrist1_joint", "F6"
 PORT_LINE = re.compile(r"Foxglove WebSocket on ws://127\.0\.0\.1:(\d+)")
-
-
-def trained_model() -> Path | None:
-    """The model under test: $FAULT_MONITOR_TEST_MODEL (a candidate), else the shipped one, if it exists."""
-    path = Path(os.environ.get("FAULT_MONITOR_TEST_MODEL") or default_model_path())
-    return path if path.is_file() else None
-
-
-def monitor_model(tmp_path: Path) -> str:
-    """A trained model when there is one; otherwise an untrained one (enough where labels are not judged)."""
-    if trained_model() is not None:
-        return str(trained_model())
-    from model_fixtures import write_untrained_model
-
-    return str(write_untrained_model(tmp_path / "untrained.pt"))
 
 
 def start_bridge(procs: Processes, env: dict, *params: str):

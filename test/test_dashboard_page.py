@@ -23,6 +23,7 @@ import pytest
 import websockets
 
 from conftest import REPO, Processes, executable, wait_for
+from model_fixtures import monitor_model, trained_model
 
 from fault_monitor.dashboard_page import STATIC_DIR
 from fault_monitor.model_io import default_model_path
@@ -38,21 +39,6 @@ SCREENSHOT = REPO / "docs" / "dashboard.png"
 # missing or when asked for; otherwise the run's screenshot goes to the test's tmp dir.
 UPDATE_SCREENSHOT = os.environ.get("FAULT_MONITOR_UPDATE_SCREENSHOT") == "1"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-
-
-def trained_model() -> Path | None:
-    """The model under test: $FAULT_MONITOR_TEST_MODEL (a candidate), else the shipped one, if it exists."""
-    path = Path(os.environ.get("FAULT_MONITOR_TEST_MODEL") or default_model_path())
-    return path if path.is_file() else None
-
-
-def monitor_model(tmp_path: Path) -> str:
-    """A trained model when there is one; otherwise an untrained one (enough where labels are not judged)."""
-    if trained_model() is not None:
-        return str(trained_model())
-    from model_fixtures import write_untrained_model
-
-    return str(write_untrained_model(tmp_path / "untrained.pt"))
 
 
 @pytest.fixture(scope="module")
