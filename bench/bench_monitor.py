@@ -1,4 +1,4 @@
-"""Monitor benchmarks (issue 4); every figure is printed and written to results/bench_monitor.*.
+"""Monitor benchmarks (issue 4); every figure is printed and written to results/.
 
 1. CPU of `monitor` on the 2 x 1 kHz streams of 6 joints from `sim_joint`, as a ratio to a
    bare rclpy subscriber (EventsExecutor, same QoS) receiving the same streams in the same
@@ -11,6 +11,8 @@
 4. False alarms over >= 10 simulated minutes of healthy operation.
 
     .venv/bin/python bench/bench_monitor.py [--seconds 60] [--healthy-minutes 10] [--onsets-per-class 6]
+                                            [--skip-live | --skip-offline]
+Writes results/bench_monitor_live.* (1, 2), bench_monitor_offline.* and bench_monitor_delay.* (3, 4).
 """
 
 from __future__ import annotations
@@ -191,7 +193,8 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--healthy-minutes", type=float, default=10.0)
     parser.add_argument("--onsets-per-class", type=int, default=6)
-    parser.add_argument("--skip-live", action="store_true")
+    parser.add_argument("--skip-live", action="store_true", help="only the offline figures (3, 4)")
+    parser.add_argument("--skip-offline", action="store_true", help="only the live figures (1, 2)")
     args = parser.parse_args()
     model = load_model()
     rows = []
@@ -213,20 +216,27 @@ def main() -> None:
                     {"figure": f"/fault_label latency p99 ({executor})", "value": f"{r['latency_p99']:.2f}",
                      "unit": f"ms (goal <= 5; n={r['latency_n']})"},
                 ]
+    if rows:
+        print_table(rows)
+        write_results("bench_monitor_live", rows, {"seconds": args.seconds, "model": model.model_id})
+    if args.skip_offline:
+        return
     delay_rows, delay = detection_delays(model, args.onsets_per_class)
-    rows += [{"figure": "detection delay median (all classes)", "value": f"{delay['median_ms']:.0f}",
-              "unit": f"ms over {delay['detected']}/{delay['onsets']} detected onsets (goal <= 500)"},
-             {"figure": "detection delay p95 (all classes)", "value": f"{delay['p95_ms']:.0f}", "unit": "ms (goal <= 1000)"}]
+    offline = [{"figure": "detection delay median (all classes)", "value": f"{delay['median_ms']:.0f}",
+                "unit": f"ms over {delay['detected']}/{delay['onsets']} detected onsets (goal <= 500)"},
+               {"figure": "detection delay p95 (all classes)", "value": f"{delay['p95_ms']:.0f}",
+                "unit": "ms (goal <= 1000)"}]
     healthy = healthy_false_alarms(model, args.healthy_minutes)
-    rows.append({"figure": f"false alarms in {healthy['minutes']} healthy minutes", "value": str(healthy["false_alarms"]),
-                 "unit": f"label changes (goal 0); fault-labelled hops {healthy['fault_hops']}/{healthy['hops']}"})
-    print_table(rows)
+    offline.append({"figure": f"false alarms in {healthy['minutes']} healthy minutes",
+                    "value": str(healthy["false_alarms"]),
+                    "unit": f"label changes (goal 0); fault-labelled hops {healthy['fault_hops']}/{healthy['hops']}"})
+    print()
+    print_table(offline)
     print()
     print_table(delay_rows)
-    write_results("bench_monitor", rows, {"seconds": args.seconds, "model": model.model_id})
+    write_results("bench_monitor_offline", offline, {"model": model.model_id, "healthy": healthy})
     write_results("bench_monitor_delay", delay_rows, {"onsets_per_class": args.onsets_per_class,
-                                                       "model": model.model_id, "healthy": healthy})
-
+                                                       "model": model.model_id})
 
 if __name__ == "__main__":
     main()

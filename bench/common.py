@@ -65,7 +65,8 @@ def write_results(name: str, rows: list[dict], meta: dict) -> None:
         writer.writeheader()
         writer.writerows(rows)
     meta = meta | {"command": " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
-                   "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": machine()}
+                   "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": machine(),
+                   "load_average_1_5_15_min": [round(x, 2) for x in os.getloadavg()]}
     (RESULTS / f"{name}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
 
 
