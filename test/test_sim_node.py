@@ -76,9 +76,14 @@ def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(run
     time.sleep(3.0)
     elapsed = time.monotonic() - t0
     for topic, stamps in rec.stamps.items():
+        # >= 990 messages per second over 2 s, counted per second of sensor time: a
+        # listener lagging on a loaded machine must not fail the simulator.
+        start = first.get(topic, stamps[0])
+        in_two_seconds = sum(start < st <= start + 2_000_000_000 for st in stamps)
+        assert in_two_seconds / 2.0 >= 990, f"{topic}: {in_two_seconds / 2.0:.0f} messages/s"
         # Paced by the wall clock: sensor time keeps up with it (loosely: this is not a
-        # speed bench, bench/bench_sim.py is), and no sample is ever skipped.
-        advanced = (stamps[-1] - first.get(topic, stamps[0])) / 1e9
+        # speed bench, bench/bench_sim.py is).
+        advanced = (stamps[-1] - start) / 1e9
         assert advanced > 0.7 * elapsed, f"{topic}: {advanced:.2f} s of sensor time in {elapsed:.2f} s"
         diffs = np.diff(np.array(stamps))
         assert (diffs == 1_000_000).all(), f"{topic}: stamp spacing {set(diffs.tolist()) - {1_000_000}}"
