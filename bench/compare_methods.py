@@ -623,7 +623,8 @@ def plot_lr(runs: list, path: Path) -> None:
 
 # How the noise power is set from the window: "power" = mean(x^2) (the usual SNR, as MATLAB's
 # awgn 'measured': a channel's DC part counts as signal), "ac" = var(x) (relative to the
-# window's fluctuation only: harsher where a channel has a large DC part, e.g. gravity torque).
+# window's fluctuation only: var(x) <= mean(x^2), so milder where a channel has a large DC part,
+# e.g. the gravity torque).
 NOISE_REFERENCES = {"power": "mean(x²)", "ac": "var(x)"}
 
 
@@ -701,7 +702,7 @@ def stage_noise(settings: Settings, windows: WindowCache, started: float) -> Non
         "time to the fused classifier input (the 12 signal channels; not the one-hot target channels): per window "
         "and channel, zero-mean white Gaussian noise of power P/10^(SNR/10). Headline: P = mean(x²) over the "
         "window, the usual definition (MATLAB's awgn 'measured'; a channel's DC part counts as signal). Second "
-        "table: P = var(x), relative to the window's fluctuation only, which is harsher on channels with a large "
+        "table: P = var(x), relative to the window's fluctuation only; as var(x) <= mean(x²) it is milder on channels with a large "
         "DC part (the gravity torque). Why the fused input and not the raw streams: at 10 dB relative to the joint "
         "position (~0.1-1 rad) the noise would be tens of degrees, far beyond any encoder; relative to the "
         "classifier's own input the SNR says how much of what the model reads is noise. Test sample: "
