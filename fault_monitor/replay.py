@@ -335,7 +335,20 @@ def report_text(report: ReplayReport, score: ScoreReport) -> str:
     return "\n".join(lines)
 
 
-def replay_live(bag: Path, speed: float, topic_map: dict[str, str], loop: bool = False) -> int:
+def wait_for_subscribers(node, publishers: dict, timeout_s: float) -> bool:
+    """Until every publisher is matched by a subscriber (messages sent before that are lost on
+    volatile topics), at most timeout_s; True when all matched."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(pub.get_subscription_count() > 0 for pub in publishers.values()):
+            time.sleep(0.2)  # matched on our side; give the other side's reader a moment too
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def replay_live(bag: Path, speed: float, topic_map: dict[str, str], loop: bool = False,
+                wait_s: float = 10.0) -> int:
     """Publish the bag's messages at the recorded rate x speed (deadline-paced)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -355,7 +368,9 @@ def replay_live(bag: Path, speed: float, topic_map: dict[str, str], loop: bool =
                 publishers[source] = node.create_publisher(message_class(info.type_name), topic,
                                                            replay_offer(info.qos))
         node.get_logger().info(f"playing {bag} at x{speed:g}: {', '.join(topic_map.get(t, t) for t in publishers)}")
-        time.sleep(1.0)  # let subscribers match before the first message
+        if not wait_for_subscribers(node, publishers, wait_s):
+            unmatched = [topic_map.get(t, t) for t, pub in publishers.items() if pub.get_subscription_count() == 0]
+            node.get_logger().warning(f"no subscriber on {', '.join(unmatched)} after {wait_s:g} s; playing anyway")
         while True:
             start_wall, first_log = time.perf_counter(), None
             with BagReader(bag) as reader:
@@ -391,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--live", action="store_true", help="publish on ROS topics instead of running offline")
     parser.add_argument("--speed", type=float, default=1.0, help="live: recorded rate x speed")
     parser.add_argument("--loop", action="store_true", help="live: play again and again")
+    parser.add_argument("--wait-for-subscribers", type=float, default=10.0, metavar="SECONDS",
+                        help="live: wait up to this long for a subscriber on every topic before playing (0: none)")
     parser.add_argument("--model", type=Path, default=None, help="model .pt (default: the shipped model)")
     parser.add_argument("--topic-map", action="append", default=[], metavar="FROM:=TO")
     parser.add_argument("--joint-map", action="append", default=[], metavar="FROM:=TO")
@@ -408,7 +425,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.live:
             if args.speed <= 0:
                 raise UsageError("--speed must be > 0")
-            return replay_live(args.bag, args.speed, topic_map, args.loop)
+            if args.wait_for_subscribers < 0:
+                raise UsageError("--wait-for-subscribers must be >= 0")
+            return replay_live(args.bag, args.speed, topic_map, args.loop, args.wait_for_subscribers)
         model = load_model(args.model)
         joints = tuple(args.joints.split(",")) if args.joints else tuple(model.meta.get("joint_names", []))
         config = PipelineConfig(joints=joints, hop=args.hop, debounce=args.debounce,

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import executable
+from conftest import executable, wait_for
 from model_fixtures import write_untrained_model
 
 from fault_monitor.bag import BagReader, BagWriter, read_bag
@@ -153,6 +153,14 @@ def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run):
     assert missing.returncode == 1 and "no such file" in missing.stderr
 
 
+def test_bad_live_options_are_refused(tmp_path, streams, run):
+    bag = write_bag(tmp_path / "b.mcap", streams, n=10)
+    for args, expected in ((["--speed", "0"], "--speed must be > 0"),
+                           (["--wait-for-subscribers", "-1"], "--wait-for-subscribers must be >= 0")):
+        result = run([bag, "--live", *args])
+        assert result.returncode == 1 and expected in result.stderr and "Traceback" not in result.stderr
+
+
 def test_bag_without_reference_says_what_is_missing(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "noref.mcap", streams, with_commands=False)
     result = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap"])
@@ -204,7 +212,8 @@ def test_live_replay_feeds_a_running_monitor(tmp_path, streams, model_path, ros_
     from rclpy.executors import SingleThreadedExecutor
 
     bag = write_bag(tmp_path / "live.mcap", streams)
-    processes.start([executable("monitor"), "--ros-args", "-p", f"model_path:={model_path}"], ros_env)
+    monitor = processes.start([executable("monitor"), "--ros-args", "-p", f"model_path:={model_path}"], ros_env)
+    assert wait_for(lambda: "monitoring" in processes.output(monitor), 60), processes.output(monitor)
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
     try:
@@ -213,7 +222,7 @@ def test_live_replay_feeds_a_running_monitor(tmp_path, streams, model_path, ros_
         node.create_subscription(DiagnosticArray, "fault_label", labels.append, 100)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        time.sleep(3.0)  # the monitor loads its model
+        # the player waits for the monitor's subscriptions before its first message
         player = processes.start([executable("replay"), str(bag), "--live", "--speed", "1.0"], ros_env)
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not any(status_values(m.status[0])["raw_label"] for m in labels):
