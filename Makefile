@@ -36,27 +36,29 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/demo --duration $(DURATION)
 
+# The training data of the shipped model (git-ignored; minutes on 2 cores).
+GENERALIZATION := data/generalization/dataset.json
+$(GENERALIZATION): | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
+
 # Benchmarks quoted in README.md (each prints its figures and writes results/).
-bench: $(STAMP)
+bench: $(STAMP) $(GENERALIZATION)
 	$(BIN)/python bench/bench_sim.py
 	$(BIN)/python bench/bench_monitor.py
 	$(BIN)/python bench/bench_replay.py
 	$(BIN)/python bench/bench_dashboards.py
+	$(BIN)/python bench/bench_train.py
 
 # The classifier comparison and the N1 sweep (results/compare_*.md, seeds_dcnn.md, window_sweep.md).
 # Hours on 2 cores; resumable (finished runs are cached under data/bench_cache/).
-compare: $(STAMP)
+compare: $(STAMP) $(GENERALIZATION)
 	test -f data/paper/dataset.json || $(BIN)/generate_dataset --protocol paper --seed 1 --out data/paper
-	test -f data/generalization/dataset.json || \
-	  $(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
 	$(BIN)/python bench/compare_methods.py --stage all
 	$(BIN)/python bench/sweep_window.py
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
 MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
-model: $(STAMP)
-	test -f data/generalization/dataset.json || \
-	  $(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
+model: $(STAMP) $(GENERALIZATION)
 	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)
 
 # Reproduce the shipped scenario bags (bags/*.mcap).
