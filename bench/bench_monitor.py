@@ -4,7 +4,8 @@
    bare rclpy subscriber (EventsExecutor, same QoS) receiving the same streams in the same
    run, and as % of one core; samples lost over the run; for both executors.
 2. Latency from the arrival of a window's last sample to the /fault_label publish (the
-   `latency_ms` the monitor reports): p50 / p99.
+   `latency_ms` the monitor reports): p50 / p99; and the node's own work per hop measured
+   in process without DDS (enqueue/flush as the callbacks do), with its forward pass.
 3. Detection delay from fault onset to the first correct debounced label, per class,
    median and p95, over >= 50 onsets (offline through the same MonitorPipeline, faster
    than real time).
@@ -122,6 +123,31 @@ def live_run(seconds: float, executor: str, tmp: Path) -> dict:
             "latency_n": int(latency.size)}
 
 
+def hop_cost(model, seconds: float = 10.0) -> dict:
+    """The node's own work per hop, in process and without DDS: messages enqueued one at a
+    time exactly as the node's callbacks do, flush when due; the flushes that classified."""
+    streams = ArmSimulator(SimConfig(seed=3)).run(int(seconds * 1000))
+    pipeline = MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES))
+    names = list(JOINT_NAMES)
+    flush_ms = []
+    for k in range(streams.n):
+        stamp = 10**18 + k * MS
+        if pipeline.enqueue("joint_states", stamp, names, (streams["q_sensor"][k].tolist(),
+                                                            streams["tau_meas"][k].tolist()), time.perf_counter_ns()):
+            pipeline.flush()
+        if pipeline.enqueue("joint_commands", stamp, names, (streams["q_ref"][k].tolist(),), time.perf_counter_ns()):
+            classified = len(pipeline.inference_ms)
+            started = time.perf_counter_ns()
+            pipeline.flush()
+            if len(pipeline.inference_ms) > classified:
+                flush_ms.append((time.perf_counter_ns() - started) / 1e6)
+    skip = 5  # the first forward passes allocate
+    flush, inference = np.array(flush_ms[skip:]), np.array(pipeline.inference_ms[skip:])
+    return {"hop_p50": float(np.percentile(flush, 50)), "hop_p99": float(np.percentile(flush, 99)),
+            "inference_p50": float(np.percentile(inference, 50)), "inference_p99": float(np.percentile(inference, 99)),
+            "hops": int(flush.size)}
+
+
 def replay_through_pipeline(model, streams, pipeline: MonitorPipeline, scorer: Scorer, t0_ns: int) -> None:
     n = streams.n
     stamps = t0_ns + np.arange(n, dtype=np.int64) * MS
@@ -216,6 +242,12 @@ def main() -> None:
                     {"figure": f"/fault_label latency p99 ({executor})", "value": f"{r['latency_p99']:.2f}",
                      "unit": f"ms (goal <= 5; n={r['latency_n']})"},
                 ]
+    if not args.skip_live:
+        cost = hop_cost(model)
+        rows += [{"figure": "hop in process, no DDS: write + fuse + classify, p50 / p99",
+                  "value": f"{cost['hop_p50']:.2f} / {cost['hop_p99']:.2f}", "unit": f"ms over {cost['hops']} hops"},
+                 {"figure": "of which the forward pass of 6 windows, p50 / p99",
+                  "value": f"{cost['inference_p50']:.2f} / {cost['inference_p99']:.2f}", "unit": "ms, 1 thread"}]
     if rows:
         print_table(rows)
         write_results("bench_monitor_live", rows, {"seconds": args.seconds, "model": model.model_id})
