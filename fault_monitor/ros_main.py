@@ -51,7 +51,7 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
             signal.signal(s, handler)
         print(f"{prog}: cannot start ROS: {str(exc).split(', at ')[0]}", file=sys.stderr)
         return 2
-    node = None
+    node = spinner = None
     try:
         node = factory()
         spinner = make_executor(executor if not hasattr(node, "executor_kind") else node.executor_kind)
@@ -70,6 +70,11 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
             if on_stop is not None:
                 on_stop(node)
             node.destroy_node()
+        if spinner is not None:
+            # Destroyed here, while signals are still ignored: its destructor calls back into
+            # Python, and a Ctrl-C pending there aborts the process (pybind11 terminate).
+            spinner.shutdown()
+            del spinner
         rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
