@@ -28,9 +28,9 @@ import numpy as np
 
 from common import BIN, Domain, cpu_seconds, print_table, start, stop, write_results
 
-from fault_monitor.labels import FAULTS, get_label
+from fault_monitor.labels import FAULTS
 from fault_monitor.model_io import load_model
-from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
+from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, feed_streams
 from fault_monitor.scoring import Scorer
 from sim_joint.faults import sample_fault
 from sim_joint.protocols import random_trajectory
@@ -149,21 +149,13 @@ def hop_cost(model, seconds: float = 10.0) -> dict:
 
 
 def replay_through_pipeline(model, streams, pipeline: MonitorPipeline, scorer: Scorer, t0_ns: int) -> None:
-    n = streams.n
-    stamps = t0_ns + np.arange(n, dtype=np.int64) * MS
-    labels = streams.label
+    stamps = t0_ns + np.arange(streams.n, dtype=np.int64) * MS
     for j, joint in enumerate(JOINT_NAMES):
-        changes = np.flatnonzero(np.diff(labels[:, j], prepend=-1))
-        for c in changes:
-            scorer.add_truth(joint, int(stamps[c]), get_label(int(labels[c, j])))
-    for s in range(0, n, 1000):
-        part = slice(s, s + 1000)
-        pipeline.push_block("joint_states", stamps[part], JOINT_NAMES,
-                            [streams["q_sensor"][part], streams["tau_meas"][part]], 0)
-        pipeline.push_block("joint_commands", stamps[part], JOINT_NAMES, [streams["q_ref"][part]], 0)
-        for stamp, verdicts in pipeline.process():
-            for v in verdicts:
-                scorer.add_prediction(v.joint, stamp, v.label)
+        scorer.add_truth_series(joint, stamps, streams.label[:, j])
+    for stamp, verdicts in feed_streams(pipeline, stamps, JOINT_NAMES, streams["q_sensor"], streams["tau_meas"],
+                                        streams["q_ref"]):
+        for v in verdicts:
+            scorer.add_prediction(v.joint, stamp, v.label)
 
 
 def detection_delays(model, onsets_per_class: int, seed: int = 2024) -> tuple[list[dict], dict]:

@@ -25,7 +25,7 @@ from common import print_table, write_results
 
 from fault_monitor.generate_bags import load_scenario, scenario_files, write_scenario_bag
 from fault_monitor.model_io import load_model
-from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
+from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, feed_streams
 from fault_monitor.replay import replay_offline
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
@@ -38,12 +38,7 @@ def pipeline_alone(model, seconds: float, threads: int) -> float:
     pipeline = MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES, threads=threads))
     stamps = 10**18 + np.arange(streams.n, dtype=np.int64) * MS
     start = time.perf_counter()
-    for s in range(0, streams.n, 1000):
-        part = slice(s, s + 1000)
-        pipeline.push_block("joint_states", stamps[part], JOINT_NAMES, [streams["q_sensor"][part],
-                                                                         streams["tau_meas"][part]], 0)
-        pipeline.push_block("joint_commands", stamps[part], JOINT_NAMES, [streams["q_ref"][part]], 0)
-        pipeline.process()
+    feed_streams(pipeline, stamps, JOINT_NAMES, streams["q_sensor"], streams["tau_meas"], streams["q_ref"])
     return seconds / (time.perf_counter() - start)
 
 

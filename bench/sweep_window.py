@@ -42,9 +42,9 @@ from compare_methods import (REPO, Settings, WindowCache, command_line, machine,
 
 from fault_monitor.dataset import Dataset  # noqa: E402
 from fault_monitor.fusion import Fusion  # noqa: E402
-from fault_monitor.labels import CODES, FAULTS, get_label  # noqa: E402
+from fault_monitor.labels import CODES, FAULTS  # noqa: E402
 from fault_monitor.model_io import load_model, save_model  # noqa: E402
-from fault_monitor.pipeline import MonitorPipeline, PipelineConfig  # noqa: E402
+from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, feed_streams  # noqa: E402
 from fault_monitor.scoring import Scorer  # noqa: E402
 
 WINDOWS = (256, 512, 1024, 2048)
@@ -79,21 +79,14 @@ def replay(model_path: Path, dataset: Dataset, episodes: list, config: PipelineC
         stamps = (np.arange(samples, dtype=np.int64) + 1) * 1_000_000
         keys = [f"e{record.episode_id:04d}/{name}" for name in names]
         for j, key in enumerate(keys):
-            labels = arrays["label"][:, j]
-            for i in np.concatenate([[0], np.flatnonzero(np.diff(labels)) + 1]):
-                for scorer in (settled, unsettled):
-                    scorer.add_truth(key, int(stamps[i]), get_label(int(labels[i])))
+            for scorer in (settled, unsettled):
+                scorer.add_truth_series(key, stamps, arrays["label"][:, j])
         pipeline = MonitorPipeline(model, config)
-        for s in range(0, samples, BLOCK):
-            part = slice(s, s + BLOCK)
-            now = time.perf_counter_ns()
-            pipeline.push_block("joint_commands", stamps[part], names, [arrays["q_ref"][part]], now)
-            pipeline.push_block("joint_states", stamps[part], names,
-                                [arrays["q_sensor"][part], arrays["tau_meas"][part]], now)
-            for stamp, verdicts in pipeline.process():
-                for key, verdict in zip(keys, verdicts):
-                    settled.add_prediction(key, stamp, verdict.label)
-                    unsettled.add_prediction(key, stamp, verdict.label)
+        for stamp, verdicts in feed_streams(pipeline, stamps, names, arrays["q_sensor"], arrays["tau_meas"],
+                                            arrays["q_ref"], BLOCK, time.perf_counter_ns):
+            for key, verdict in zip(keys, verdicts):
+                settled.add_prediction(key, stamp, verdict.label)
+                unsettled.add_prediction(key, stamp, verdict.label)
         joint_ms += len(names) * max(samples - model.window, 0)
         if (n + 1) % 20 == 0:
             print(f"    replayed {n + 1}/{len(episodes)} episodes ({time.perf_counter() - started:.0f} s)", flush=True)

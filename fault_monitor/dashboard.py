@@ -16,7 +16,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fault_monitor.dashboard_page import StatusPageServer
-from fault_monitor.dashboard_ros import counters_status, subscription_qos
+from fault_monitor.dashboard_ros import counters_status, publish_status, subscription_qos
 from fault_monitor.dashboard_runtime import lower_priority
 from fault_monitor.dashboard_status import LiveStatus, load_fusion
 from fault_monitor.dashboard_streams import StreamPlanError, normalize_topic
@@ -115,9 +115,7 @@ class DashboardNode(Node):
         status = counters_status(f"{self.get_name()}: page", counters, self._reported, ("problems", "fused_unusable"),
                                  f"{counters['viewers']} viewer(s) on http://127.0.0.1:{self.page.port}/")
         self._reported = counters
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(msg)
+        publish_status(self, self.diagnostics_pub, status)
 
     def stop(self) -> None:
         self.page.stop()

@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from fault_monitor.dashboard_foxglove import DEFAULT_CLIENT_BUFFER, FoxgloveServer
-from fault_monitor.dashboard_ros import (TopicForwarder, counters_status, resolve_type,
+from fault_monitor.dashboard_ros import (TopicForwarder, counters_status, publish_status, resolve_type,
                                         subscription_qos)
 from fault_monitor.dashboard_runtime import lower_priority
 from fault_monitor.dashboard_streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
@@ -157,9 +157,7 @@ class DashboardBridgeNode(Node):
         status = counters_status(f"{self.get_name()}: clients", counters, self._reported, ("problems", "dropped"),
                                  f"{stats.clients} Foxglove client(s) ({stats.sdk_clients} foxglove.sdk.v1)")
         self._reported = counters
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(msg)
+        publish_status(self, self.diagnostics_pub, status)
 
     def stop(self) -> None:
         self.server.stop()

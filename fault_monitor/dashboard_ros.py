@@ -85,3 +85,12 @@ def counters_status(name: str, counters: dict[str, int | float | str], previous:
     text = message + (f"; {', '.join(grew)} increased" if grew else "")
     return DiagnosticStatus(level=level_byte(level), name=name, message=text, hardware_id="dashboards",
                             values=[KeyValue(key=k, value=str(v)) for k, v in counters.items()])
+
+
+def publish_status(node, publisher, status) -> None:
+    """One DiagnosticStatus on /diagnostics, stamped with the node's clock."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(msg)

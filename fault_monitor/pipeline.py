@@ -255,6 +255,8 @@ class MonitorPipeline:
         # it, reset, and go on with the new time base.
         newest = max(self.last_state, self.last_command)
         tolerance = int(self.config.reset_after_s * 1000)
+        if self.old_base_floor >= 0 and arrival[0] > self.old_base_until_ns:
+            self.old_base_floor = -1  # the grace period is over
         if self.old_base_floor >= 0:
             old_base = (index >= self.old_base_floor) & (index > newest + tolerance) & (arrival <= self.old_base_until_ns)
             if old_base.any():
@@ -440,6 +442,21 @@ class MonitorPipeline:
     def inference_percentiles(self) -> tuple[float, float]:
         recent = self.inference_ms[-1000:]
         return _percentile(recent, 50), _percentile(recent, 99)
+
+
+def feed_streams(pipeline: MonitorPipeline, stamps_ns: np.ndarray, names: Sequence[str], q_sensor: np.ndarray,
+                 tau_meas: np.ndarray, q_ref: np.ndarray, block: int = 1000,
+                 arrival_ns: Callable[[], int] = lambda: 0) -> list[tuple[int, list[JointVerdict]]]:
+    """Offline: (T, J) sample arrays through the pipeline as /joint_states and /joint_commands
+    blocks of `block` samples; every classified hop, in order."""
+    results = []
+    for s in range(0, len(stamps_ns), block):
+        part = slice(s, s + block)
+        now = arrival_ns()
+        pipeline.push_block("joint_states", stamps_ns[part], names, [q_sensor[part], tau_meas[part]], now)
+        pipeline.push_block("joint_commands", stamps_ns[part], names, [q_ref[part]], now)
+        results.extend(pipeline.process())
+    return results
 
 
 def torch_threads(n: int = 1) -> None:

@@ -18,7 +18,9 @@ from __future__ import annotations
 from bisect import bisect_right
 from dataclasses import asdict, dataclass, field
 
-from fault_monitor.labels import HEALTHY, FaultLabel
+import numpy as np
+
+from fault_monitor.labels import HEALTHY, FaultLabel, get_label
 
 MS = 1_000_000
 
@@ -91,6 +93,11 @@ class Scorer:
             if timeline and stamp_ns < timeline[-1][0]:
                 return  # an older periodic message: the timeline already knows better
             timeline.append((stamp_ns, label))
+
+    def add_truth_series(self, joint: str, stamps_ns: np.ndarray, class_ids: np.ndarray) -> None:
+        """Truth from a per-sample label array (a simulated episode's `label` column)."""
+        for i in np.flatnonzero(np.diff(class_ids, prepend=class_ids[0] - 1)):
+            self.add_truth(joint, int(stamps_ns[i]), get_label(int(class_ids[i])))
 
     def add_prediction(self, joint: str, stamp_ns: int, label: FaultLabel | None) -> None:
         self.predictions.setdefault(joint, []).append((stamp_ns, label))

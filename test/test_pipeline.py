@@ -7,7 +7,7 @@ from model_fixtures import write_untrained_model
 
 from fault_monitor.labels import get_label
 from fault_monitor.model_io import load_model
-from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
+from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, feed_streams
 from fault_monitor.verdict import Level, State
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
@@ -185,6 +185,18 @@ def test_old_time_base_queued_on_the_other_stream_is_not_a_second_restart(model,
     assert p.time_resets == 1
     assert p.counters["joint_commands"].rejected["before_restart"] == 20
     assert p.counters["joint_commands"].samples == 420 * N  # 400 before, 20 after the restart
+
+
+def test_feeding_arrays_in_blocks_gives_what_messages_give(model, streams):
+    by_message = feed(make(model), streams, range(800))
+    stamps = T0 + np.arange(800, dtype=np.int64) * MS
+    by_block = feed_streams(make(model), stamps, JOINT_NAMES, streams["q_sensor"][:800], streams["tau_meas"][:800],
+                            streams["q_ref"][:800], block=300)
+    assert [s for s, _ in by_block] == [s for s, _ in by_message]
+    for (_, a), (_, b) in zip(by_block, by_message):
+        assert [(v.state, v.raw_label, v.label) for v in a] == [(v.state, v.raw_label, v.label) for v in b]
+        assert np.allclose([v.probabilities for v in a if v.probabilities], [v.probabilities for v in b if v.probabilities],
+                           atol=1e-5)
 
 
 def test_without_reference_no_fault_claims(model, streams):

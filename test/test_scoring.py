@@ -52,3 +52,14 @@ def test_repeated_truth_messages_do_not_split_events():
     for t in range(0, 10):
         sc.add_truth("j", t * S, F6 if t >= 3 else HEALTHY)
     assert [e.onset_ns for e in sc.report().events] == [3 * S]
+
+
+def test_truth_from_a_per_sample_label_array():
+    import numpy as np
+
+    ms = 1_000_000
+    stamps = np.arange(10, dtype=np.int64) * ms
+    ids = np.array([10, 10, 10, 6, 6, 6, 10, 10, 8, 8])  # class ids: F10, F6, F10, F8
+    sc = Scorer()
+    sc.add_truth_series("j1", stamps, ids)
+    assert sc.truth["j1"] == [(0, HEALTHY), (3 * ms, F6), (6 * ms, HEALTHY), (8 * ms, F8)]
