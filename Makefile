@@ -12,9 +12,9 @@ DURATION ?= 60
 # ROS 2 from PyPI wheels installs into the venv prefix.
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
-# DDS stays on this machine, in a domain claimed for this make run (see fault_monitor/ros_env.py).
+# DDS stays on this machine, in a domain claimed for this make run (see fault_monitor/ros/env.py).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
-export ROS_DOMAIN_ID := $(shell exec $(PYTHON) -m fault_monitor.ros_env)
+export ROS_DOMAIN_ID := $(shell exec $(PYTHON) -m fault_monitor.ros.env)
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)

@@ -9,14 +9,14 @@ PACKAGE = "fault_monitor"
 EXECUTABLES = {
     "sim_joint": "sim_joint.node:main",
     "generate_dataset": "sim_joint.generate_dataset:main",
-    "monitor": "fault_monitor.monitor_node:main",
+    "monitor": "fault_monitor.ros.monitor_node:main",
     "train": "fault_monitor.train:main",
     "evaluate": "fault_monitor.evaluate:main",
-    "record": "fault_monitor.record:main",
+    "record": "fault_monitor.ros.record_node:main",
     "replay": "fault_monitor.replay:main",
     "generate_bags": "fault_monitor.generate_bags:main",
-    "dashboard_bridge": "fault_monitor.dashboard_bridge:main",
-    "dashboard": "fault_monitor.dashboard:main",
+    "dashboard_bridge": "fault_monitor.dashboards.bridge_node:main",
+    "dashboard": "fault_monitor.dashboards.status_page_node:main",
     "demo": "fault_monitor.demo:main",
 }
 
@@ -24,7 +24,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=["fault_monitor", "fault_monitor.*", "sim_joint", "sim_joint.*"]),
-    package_data={"fault_monitor": ["dashboard_static/*"]},
+    package_data={"fault_monitor.dashboards": ["static/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -41,8 +41,8 @@ GOAL = 1.20
 async def run_clients(bridge_url: str, page_url: str, count: int, seconds: float) -> dict:
     import websockets
 
-    from fault_monitor.dashboard_client import FoxgloveClient
-    from fault_monitor.dashboard_streams import DEFAULT_TOPICS
+    from fault_monitor.dashboards.foxglove_client import FoxgloveClient
+    from fault_monitor.dashboards.streams import DEFAULT_TOPICS
 
     foxglove = [await FoxgloveClient.connect(bridge_url) for _ in range(count)]
     for client in foxglove:

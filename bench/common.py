@@ -18,7 +18,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 sys.path.insert(0, str(REPO))
 
-from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
+from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 

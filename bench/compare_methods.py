@@ -61,12 +61,8 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from common import machine as cpu_description  # noqa: E402
 
+from fault_monitor.classifiers import METHODS  # noqa: E402
 from fault_monitor.classifiers.base import WindowClassifier  # noqa: E402
-from fault_monitor.classifiers.dcnn_method import DCNNMethod  # noqa: E402
-from fault_monitor.classifiers.lenet import LeNetMethod  # noqa: E402
-from fault_monitor.classifiers.lstm import LSTMMethod  # noqa: E402
-from fault_monitor.classifiers.mlp import MLPMethod  # noqa: E402
-from fault_monitor.classifiers.svm import SVMMethod  # noqa: E402
 from fault_monitor.dataset import Dataset  # noqa: E402
 from fault_monitor.fusion import Fusion  # noqa: E402
 from fault_monitor.labels import CODES, NUM_CLASSES  # noqa: E402
@@ -76,8 +72,6 @@ from fault_monitor.training import TrainConfig, balanced_epoch  # noqa: E402
 from fault_monitor.windows import WindowSet, build_windows  # noqa: E402
 from sim_joint.robot import JOINT_NAMES  # noqa: E402
 
-METHODS: dict[str, type[WindowClassifier]] = {
-    "SVM": SVMMethod, "ANN": MLPMethod, "LeNet-5": LeNetMethod, "LSTM": LSTMMethod, "DCNN": DCNNMethod}
 # variant -> (fusion mode, context)
 VARIANTS = {"a": ("fused", False), "b": ("two_channel", False), "c": ("two_channel", True)}
 VARIANT_TEXT = {"a": "(a) fused, per joint (Eq. 12)", "b": "(b) two_channel, per joint",

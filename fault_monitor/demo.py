@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from fault_monitor.resources import share_path
-from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id
+from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
 from fault_monitor.scoring import Scorer
 
 SCHEDULE = "config/demo_schedule.yaml"
@@ -36,7 +36,8 @@ class DemoView:
         self.last_stamp_ns = 0
 
     def on_truth(self, msg) -> None:
-        from fault_monitor.fault_label_msg import parse_stamp, status_values, time_ns
+        from fault_monitor.ros.fault_label import status_values
+        from fault_monitor.ros.stamps import parse_stamp, time_ns
         from fault_monitor.labels import get_label
 
         stamp = time_ns(msg.header.stamp)
@@ -49,7 +50,8 @@ class DemoView:
             self.scorer.add_truth(status.name, since, get_label(values["label"]))
 
     def on_label(self, msg) -> None:
-        from fault_monitor.fault_label_msg import level_int, status_values, time_ns
+        from fault_monitor.ros.fault_label import status_values
+        from fault_monitor.ros.stamps import level_int, time_ns
         from fault_monitor.labels import get_label
 
         stamp = time_ns(msg.header.stamp)

@@ -76,7 +76,7 @@ class OfflineReplay:
 
     def __init__(self, model: LoadedModel, config: PipelineConfig, joint_map: dict[str, str],
                  writer: BagWriter | None, robot: str = "aubo_i3") -> None:
-        from fault_monitor.monitor_diagnostics import DiagnosticsTask
+        from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
 
         self.pipeline = MonitorPipeline(model, config, clock_ns=time.perf_counter_ns)
         self.diagnostics = DiagnosticsTask("replay", robot, self.pipeline)
@@ -107,7 +107,8 @@ class OfflineReplay:
             self.flush()
 
     def add_truth(self, msg) -> None:
-        from fault_monitor.fault_label_msg import parse_stamp, status_values, time_ns
+        from fault_monitor.ros.fault_label import status_values
+        from fault_monitor.ros.stamps import parse_stamp, time_ns
 
         stamp = time_ns(msg.header.stamp)
         for status in msg.status:
@@ -121,7 +122,7 @@ class OfflineReplay:
         from rclpy.serialization import deserialize_message
         from sensor_msgs.msg import JointState
 
-        from fault_monitor.fault_label_msg import time_ns
+        from fault_monitor.ros.stamps import time_ns
 
         pending = self._pending[topic]
         self._pending[topic] = []
@@ -167,7 +168,7 @@ class OfflineReplay:
         self._collect(self.pipeline.process())
 
     def _collect(self, results) -> None:
-        from fault_monitor.fault_label_msg import fault_label_message
+        from fault_monitor.ros.fault_label import fault_label_message
 
         for stamp, verdicts in results:
             for v in verdicts:
@@ -222,7 +223,7 @@ def replay_offline(bag: Path, out: Path | None, model: LoadedModel, config: Pipe
                    topic_map: dict[str, str], joint_map: dict[str, str], timeline: bool = True,
                    ) -> tuple[ReplayReport, ScoreReport]:
     """Replay `bag`; writes `out` (MCAP) and its .report.json/.md and .timeline.png beside it."""
-    from fault_monitor.msg_types import message_class
+    from fault_monitor.ros.msg_types import message_class
     from rclpy.serialization import deserialize_message
 
     start = time.perf_counter()
@@ -354,7 +355,7 @@ def replay_live(bag: Path, speed: float, topic_map: dict[str, str], loop: bool =
     from rclpy.executors import ExternalShutdownException
 
     from fault_monitor.bag.rosbag2 import replay_offer
-    from fault_monitor.msg_types import message_class
+    from fault_monitor.ros.msg_types import message_class
 
     rclpy.init()
     node = rclpy.create_node("replay")

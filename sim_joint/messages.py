@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from fault_monitor.fault_label_msg import TruthEntry, fault_truth_message, to_time
+from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message
+
+from fault_monitor.ros.stamps import to_time
 from sim_joint.faults import FaultState
 
 

@@ -24,8 +24,8 @@ from rcl_interfaces.msg import SetParametersResult
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
-from fault_monitor.ros_main import StartupError, run_node
-from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
+from fault_monitor.ros.run import StartupError, run_node
+from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
                                       positive, reject_reason)
 from sim_joint.faults import JointFault
 from sim_joint.messages import TruthTracker, joint_state

@@ -18,7 +18,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_LOG_DIR", str(REPO / ".ros_log"))
 
-from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
+from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
 
 
 def executable(name: str) -> str:

@@ -19,7 +19,7 @@ from mcap.writer import Writer as McapWriter  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 
 from fault_monitor.bag import BagError, BagMessage, BagReader, BagWriter, read_bag  # noqa: E402
-from fault_monitor.msg_types import message_definition  # noqa: E402
+from fault_monitor.ros.msg_types import message_definition  # noqa: E402
 from sim_joint.messages import joint_state  # noqa: E402
 from sim_joint.robot import JOINT_NAMES  # noqa: E402
 

@@ -22,9 +22,10 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from fault_monitor.bag import BagError, BagWriter  # noqa: E402
 from fault_monitor.bag import cdr, rosbag2  # noqa: E402
-from fault_monitor.fault_label_msg import TruthEntry, fault_truth_message, level_int, status_values  # noqa: E402
+from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message, status_values  # noqa: E402
+from fault_monitor.ros.stamps import level_int
 from fault_monitor.labels import HEALTHY, get_label  # noqa: E402
-from fault_monitor.msg_types import SEPARATOR, message_definition  # noqa: E402
+from fault_monitor.ros.msg_types import SEPARATOR, message_definition  # noqa: E402
 from sim_joint.messages import joint_state  # noqa: E402
 from sim_joint.robot import JOINT_NAMES  # noqa: E402
 

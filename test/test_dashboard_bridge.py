@@ -23,12 +23,12 @@ from model_fixtures import monitor_model
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
-from fault_monitor.dashboard_client import FoxgloveClient
-from fault_monitor.dashboard_protocol import SUBPROTOCOL_SDK, SUBPROTOCOL_V1
-from fault_monitor.dashboard_streams import DEFAULT_TOPICS, KNOWN_TYPES, header_stamp_ns
-from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, labels_by_joint, status_values
-from fault_monitor.msg_types import message_definition
-from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id
+from fault_monitor.dashboards.foxglove_client import FoxgloveClient
+from fault_monitor.dashboards.foxglove_protocol import SUBPROTOCOL_SDK, SUBPROTOCOL_V1
+from fault_monitor.dashboards.streams import DEFAULT_TOPICS, KNOWN_TYPES, header_stamp_ns
+from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, labels_by_joint, status_values
+from fault_monitor.ros.msg_types import message_definition
+from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
 from sim_joint.robot import JOINT_NAMES
 
 FAULTED_JOINT, INJECTED = "wrist1_joint", "F6"

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from fault_monitor.dashboard_streams import DEFAULT_TOPICS, KNOWN_TYPES
+from fault_monitor.dashboards.streams import DEFAULT_TOPICS, KNOWN_TYPES
 from fault_monitor.labels import CODES
-from fault_monitor.msg_types import message_class
+from fault_monitor.ros.msg_types import message_class
 
 REPO = Path(__file__).resolve().parent.parent
 LAYOUT = REPO / "dashboards" / "fault_monitor.json"

@@ -25,9 +25,9 @@ import websockets
 from conftest import REPO, Processes, executable, wait_for
 from model_fixtures import monitor_model, trained_model
 
-from fault_monitor.dashboard_page import STATIC_DIR
+from fault_monitor.dashboards.status_page_server import STATIC_DIR
 from fault_monitor.model_io import default_model_path
-from fault_monitor.ros_env import claim_domain_id, localhost_env, release_domain_id
+from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
 from sim_joint.robot import JOINT_NAMES
 
 # F7 (actuator malfunction): among the labels the DCNN recognises most reliably (test recall ~0.9)

@@ -8,9 +8,9 @@ from websockets.protocol import State
 from websockets.client import ClientProtocol
 from websockets.uri import parse_uri
 
-from fault_monitor import dashboard_protocol as fp
-from fault_monitor.dashboard_foxglove import binary_frame_header
-from fault_monitor.msg_types import message_definition
+from fault_monitor.dashboards import foxglove_protocol as fp
+from fault_monitor.dashboards.foxglove_server import binary_frame_header
+from fault_monitor.ros.msg_types import message_definition
 
 
 @pytest.fixture

@@ -8,10 +8,10 @@ import time
 import pytest
 import websockets
 
-from fault_monitor.dashboard_client import FoxgloveClient
-from fault_monitor.dashboard_foxglove import MAX_CLIENT_MESSAGE, FoxgloveServer
-from fault_monitor.dashboard_protocol import SUBPROTOCOL_SDK, SUBPROTOCOL_V1
-from fault_monitor.msg_types import message_definition
+from fault_monitor.dashboards.foxglove_client import FoxgloveClient
+from fault_monitor.dashboards.foxglove_server import MAX_CLIENT_MESSAGE, FoxgloveServer
+from fault_monitor.dashboards.foxglove_protocol import SUBPROTOCOL_SDK, SUBPROTOCOL_V1
+from fault_monitor.ros.msg_types import message_definition
 
 SCHEMA = "sensor_msgs/msg/JointState"
 

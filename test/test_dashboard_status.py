@@ -7,8 +7,9 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-from fault_monitor.dashboard_status import FusedSampler, JointStatus, LiveStatus, StatusBoard, load_fusion
-from fault_monitor.fault_label_msg import fault_label_message, to_time
+from fault_monitor.dashboards.live_status import FusedSampler, JointStatus, LiveStatus, StatusBoard, load_fusion
+from fault_monitor.ros.fault_label import fault_label_message
+from fault_monitor.ros.stamps import to_time
 from fault_monitor.fusion import Fusion, fuse
 from fault_monitor.labels import CODES, HEALTHY, get_label
 from fault_monitor.verdict import JointVerdict, State
@@ -103,7 +104,7 @@ def test_fused_sampler_counts_streams_it_cannot_use():
 
 
 def test_load_fusion_prefers_the_model_file_and_falls_back_to_defaults(tmp_path, monkeypatch):
-    import fault_monitor.dashboard_status as status_module
+    import fault_monitor.dashboards.live_status as status_module
 
     monkeypatch.setattr(status_module, "share_path", lambda relative: tmp_path / relative)  # no model trained yet
     fusion, joints, source = load_fusion(None)

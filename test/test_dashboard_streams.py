@@ -9,11 +9,11 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from fault_monitor.dashboard_ros import TopicForwarder, counters_status, resolve_type, subscription_qos
-from fault_monitor.dashboard_streams import (DEFAULT_TOPICS, KNOWN_TYPES, NEVER_DECIMATED, Decimator, StreamPlan,
+from fault_monitor.dashboards.ros_topics import TopicForwarder, counters_status, resolve_type, subscription_qos
+from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, KNOWN_TYPES, NEVER_DECIMATED, Decimator, StreamPlan,
                                              StreamPlanError, has_leading_header, header_stamp_ns)
-from fault_monitor.fault_label_msg import to_time
-from fault_monitor.msg_types import message_definition
+from fault_monitor.ros.stamps import to_time
+from fault_monitor.ros.msg_types import message_definition
 
 MS = 1_000_000
 T0 = 1_797_000_000 * 1_000_000_000
@@ -125,7 +125,8 @@ def test_forwarder_without_header_decimates_on_receive_time():
 
 
 def test_counters_status_warns_while_problems_grow():
-    from fault_monitor.fault_label_msg import level_int, status_values
+    from fault_monitor.ros.fault_label import status_values
+    from fault_monitor.ros.stamps import level_int
 
     first = counters_status("dashboard_bridge: clients", {"clients": 2, "problems": 0}, {}, ("problems",), "2 clients")
     assert level_int(first.level) == 0 and first.message == "2 clients"

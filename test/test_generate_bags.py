@@ -10,7 +10,8 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from fault_monitor.bag import BagReader, read_bag
-from fault_monitor.fault_label_msg import labels_by_joint, level_int, parse_stamp, status_values
+from fault_monitor.ros.fault_label import labels_by_joint, status_values
+from fault_monitor.ros.stamps import level_int, parse_stamp
 from fault_monitor.generate_bags import (README_BEGIN, README_END, SIM_EPOCH_NS, event_sample, load_scenario, main,
                                          readme_block, scenario_files, scenario_markdown, write_scenario_bag)
 from fault_monitor.labels import FAULTS, HEALTHY

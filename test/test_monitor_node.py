@@ -17,8 +17,10 @@ from model_fixtures import write_untrained_model
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
-from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, level_int, status_values, time_ns, to_time
-from fault_monitor.monitor_node import MonitorNode
+from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
+
+from fault_monitor.ros.stamps import level_int, time_ns, to_time
+from fault_monitor.ros.monitor_node import MonitorNode
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
 

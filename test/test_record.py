@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from conftest import executable, wait_for
 
 from fault_monitor.bag import read_bag
-from fault_monitor.fault_label_msg import TruthEntry, fault_truth_message, status_values
+from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message, status_values
 from fault_monitor.labels import get_label
 from sim_joint.messages import joint_state
 from sim_joint.robot import JOINT_NAMES

@@ -12,7 +12,7 @@ from conftest import executable, wait_for
 from model_fixtures import write_untrained_model
 
 from fault_monitor.bag import BagReader, BagWriter, read_bag
-from fault_monitor.fault_label_msg import FAULT_LABEL_KEYS, status_values
+from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
 from fault_monitor.model_io import load_model
 from fault_monitor.pipeline import PipelineConfig
 from fault_monitor.replay import OfflineReplay

@@ -61,9 +61,11 @@ def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile
 
-    from fault_monitor.fault_label_msg import labels_by_joint, level_int, parse_stamp, status_values, time_ns
+    from fault_monitor.ros.fault_label import labels_by_joint, status_values
 
     # The monitor's first window is full about 1 s after DDS discovery matched it with the
+
+    from fault_monitor.ros.stamps import level_int, parse_stamp, time_ns
     # simulator (up to a few seconds under load), hence a late onset.
     onset_s, fault_joint, fault = 8.0, "wrist3_joint", "F7"
     schedule = tmp_path / "schedule.yaml"

@@ -15,7 +15,9 @@ from conftest import executable
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
-from fault_monitor.fault_label_msg import labels_by_joint, parse_stamp, status_values, time_ns
+from fault_monitor.ros.fault_label import labels_by_joint, status_values
+
+from fault_monitor.ros.stamps import parse_stamp, time_ns
 from sim_joint.node import SimJointNode
 
 

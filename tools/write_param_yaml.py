@@ -34,7 +34,7 @@ def yaml_value(value) -> str:
 
 
 def tables():
-    from fault_monitor.monitor_node import PARAMETERS as MONITOR
+    from fault_monitor.ros.monitor_node import PARAMETERS as MONITOR
     from sim_joint.node import PARAMETERS as SIM
 
     return {"sim_joint": SIM, "monitor": MONITOR}

@@ -19,7 +19,7 @@ from functools import lru_cache
 
 from rosidl_parser import definition as idl
 
-from fault_monitor.msg_types import MessageTypeError, message_class
+from fault_monitor.ros.msg_types import MessageTypeError, message_class
 
 ENCAPSULATION_SIZE = 4  # CDR alignment counts from the end of the 4-byte encapsulation header
 _PRIMITIVE_SIZE = {

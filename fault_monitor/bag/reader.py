@@ -33,7 +33,7 @@ import zstandard
 
 from fault_monitor.bag import rosbag2
 from fault_monitor.bag.errors import BagError
-from fault_monitor.msg_types import MessageTypeError, message_class, message_definition
+from fault_monitor.ros.msg_types import MessageTypeError, message_class, message_definition
 
 logger = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ What `ros2 bag info/play` (rosbag2_storage_mcap) and Foxglove read from a bare .
 file, with no metadata.yaml beside it:
   header profile        "ros2"
   schema                name "pkg/msg/Type", encoding "ros2msg", data = the full
-                        concatenated .msg text (fault_monitor.msg_types.message_definition)
+                        concatenated .msg text (fault_monitor.ros.msg_types.message_definition)
   channel               message encoding "cdr"; metadata "offered_qos_profiles" (the
                         YAML dump of a list of QoS mappings, below) and "topic_type_hash"
                         (RIHS01_...)
@@ -32,7 +32,7 @@ from pathlib import Path
 import yaml
 
 from fault_monitor.bag.errors import BagError
-from fault_monitor.msg_types import split_type_name
+from fault_monitor.ros.msg_types import split_type_name
 
 PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"

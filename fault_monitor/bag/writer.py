@@ -39,7 +39,7 @@ from rclpy.serialization import serialize_message
 from fault_monitor import __version__
 from fault_monitor.bag import cdr, rosbag2
 from fault_monitor.bag.errors import BagError
-from fault_monitor.msg_types import MessageTypeError, message_definition, split_type_name, type_name_of
+from fault_monitor.ros.msg_types import MessageTypeError, message_definition, split_type_name, type_name_of
 
 LIBRARY = f"fault_monitor.bag/{__version__}"
 DEFAULT_CHUNK_DURATION_S = 1.0

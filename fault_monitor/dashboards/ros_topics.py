@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable
 
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from fault_monitor.dashboard_streams import Decimator, header_stamp_ns
+from fault_monitor.dashboards.streams import Decimator, header_stamp_ns
 
 DEFAULT_DEPTH = 100
 
@@ -77,7 +77,7 @@ def counters_status(name: str, counters: dict[str, int | float | str], previous:
     counter (problems, drops) grew since the last report, OK otherwise."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    from fault_monitor.fault_label_msg import level_byte
+    from fault_monitor.ros.stamps import level_byte
     from fault_monitor.verdict import Level
 
     grew = [k for k in warn_on if counters.get(k, 0) > previous.get(k, 0)]

@@ -3,12 +3,12 @@
 Subscribes /joint_states and /joint_commands (sensor_msgs/JointState; names are
 parameters and remap as usual), runs MonitorPipeline, and publishes
   /fault_label  diagnostic_msgs/DiagnosticArray, one status per joint, every hop
-                (contract: fault_monitor/fault_label_msg.py)
+                (contract: fault_monitor/ros/fault_label.py)
   /diagnostics  diagnostic_msgs/DiagnosticArray at 1 Hz, diagnostic_updater style
                 ("<node>: <task>"): input rates, gaps, rejects, buffers, latency, model,
                 and each joint's fault status (rqt_robot_monitor, Foxglove Diagnostics).
 The node only wires parameters, subscriptions, timers and publishers; the logic lives in
-fault_monitor.pipeline and fault_monitor.monitor_diagnostics, tested without spinning.
+fault_monitor.pipeline and fault_monitor.ros.monitor_diagnostics, tested without spinning.
 """
 
 from __future__ import annotations
@@ -24,13 +24,15 @@ from rcl_interfaces.msg import SetParametersResult
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
-from fault_monitor.fault_label_msg import fault_label_message, time_ns
+from fault_monitor.ros.fault_label import fault_label_message
+
+from fault_monitor.ros.stamps import time_ns
 from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
-from fault_monitor.monitor_diagnostics import DiagnosticsTask
+from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, torch_threads
 from fault_monitor.verdict import JointVerdict
-from fault_monitor.ros_main import StartupError, run_node
-from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, positive,
+from fault_monitor.ros.run import StartupError, run_node
+from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, positive,
                                       reject_reason)
 
 # Reliable, like sim_joint and ros2_control's joint_state_broadcaster; deep enough to ride

@@ -16,7 +16,7 @@ from collections.abc import Iterable
 
 import websockets
 
-from fault_monitor.dashboard_protocol import SUBPROTOCOL_V1, parse_message_data
+from fault_monitor.dashboards.foxglove_protocol import SUBPROTOCOL_V1, parse_message_data
 
 
 class FoxgloveClient:

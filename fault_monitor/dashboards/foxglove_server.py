@@ -34,8 +34,8 @@ from websockets.frames import Frame, Opcode
 from websockets.protocol import State
 from websockets.server import ServerProtocol
 
-from fault_monitor import dashboard_protocol as fp
-from fault_monitor.dashboard_runtime import Log, LoopThread
+from fault_monitor.dashboards import foxglove_protocol as fp
+from fault_monitor.dashboards.event_loop import Log, LoopThread
 
 FLUSH_DELAY_S = 0.005
 HANDSHAKE_TIMEOUT_S = 10.0

@@ -3,7 +3,7 @@
   GET /             index.html          GET /app.js, /style.css   the page's code
   GET /state.json   the current statuses and change log (for scripts, curl)
   GET /ws           WebSocket: `LiveStatus.hello()` on connect, then its updates
-Everything is read from fault_monitor/dashboard_static/, shipped with the package; the
+Everything is read from fault_monitor/dashboards/static/, shipped with the package; the
 page loads nothing from anywhere else. The page sends nothing the server needs; anything
 a client does send is counted, logged (a few lines per client at most) and ignored. A
 client that cannot keep up is disconnected; the page reconnects and starts from a fresh
@@ -22,10 +22,10 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
-from fault_monitor.dashboard_runtime import Log, LoopThread
-from fault_monitor.dashboard_status import LiveStatus
+from fault_monitor.dashboards.event_loop import Log, LoopThread
+from fault_monitor.dashboards.live_status import LiveStatus
 
-STATIC_DIR = Path(__file__).resolve().parent / "dashboard_static"
+STATIC_DIR = Path(__file__).resolve().parent / "static"
 FILES = {"/": ("index.html", "text/html; charset=utf-8"),
          "/index.html": ("index.html", "text/html; charset=utf-8"),
          "/app.js": ("app.js", "text/javascript; charset=utf-8"),

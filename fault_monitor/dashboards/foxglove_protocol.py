@@ -61,7 +61,7 @@ class Channel:
     id: int
     topic: str
     schema_name: str       # e.g. "sensor_msgs/msg/JointState"
-    schema: str            # ros2msg definition text (fault_monitor.msg_types.message_definition)
+    schema: str            # ros2msg definition text (fault_monitor.ros.msg_types.message_definition)
 
     def advertisement(self) -> dict:
         return {"id": self.id, "topic": self.topic, "encoding": MESSAGE_ENCODING, "schemaName": self.schema_name,

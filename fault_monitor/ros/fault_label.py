@@ -21,44 +21,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from fault_monitor.labels import CODES, HEALTHY, FaultLabel, get_label
+from fault_monitor.ros.stamps import level_byte, stamp_text, to_time
 from fault_monitor.verdict import JointVerdict, Level
 
 FAULT_LABEL_KEYS = ("label", "class_id", "confidence", *(f"p_{c}" for c in CODES), "raw_label", "since",
                     "window_start", "window_end", "latency_ms", "state")
 FAULT_TRUTH_KEYS = ("label", "class_id", "sensor_gain", "sensor_offset", "actuator_gain", "actuator_offset", "since")
-
-
-def stamp_text(ns: int) -> str:
-    return f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}"
-
-
-def parse_stamp(text: str) -> int:
-    sec, _, nsec = text.partition(".")
-    return int(sec) * 1_000_000_000 + int((nsec or "0").ljust(9, "0")[:9])
-
-
-def to_time(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def time_ns(t: Time) -> int:
-    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
-
-
-def level_byte(level: int) -> bytes:
-    """DiagnosticStatus.level is a byte field: rclpy wants (and returns) bytes."""
-    return bytes([int(level)])
-
-
-def level_int(level: bytes | int) -> int:
-    """rclpy returns DiagnosticStatus.level as bytes; other readers give an int."""
-    if isinstance(level, (bytes, bytearray)):
-        return level[0]
-    return int(level)
 
 
 def verdict_status(verdict: JointVerdict, hardware_id: str) -> DiagnosticStatus:
@@ -130,6 +101,3 @@ def labels_by_joint(msg) -> dict[str, FaultLabel | None]:
     return out
 
 
-__all__ = ["FAULT_LABEL_KEYS", "FAULT_TRUTH_KEYS", "HEALTHY", "TruthEntry", "fault_label_message",
-           "fault_truth_message", "labels_by_joint", "level_byte", "level_int", "parse_stamp", "stamp_text",
-           "status_values", "time_ns", "to_time", "verdict_status"]

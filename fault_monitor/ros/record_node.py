@@ -26,8 +26,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from fault_monitor.bag import BagError, BagWriter
-from fault_monitor.msg_types import MessageTypeError, message_class
-from fault_monitor.ros_main import run_node
+from fault_monitor.ros.msg_types import MessageTypeError, message_class
+from fault_monitor.ros.run import run_node
 
 DEFAULT_TOPICS = ("/joint_states", "/joint_commands", "/fault_truth", "/fault_label", "/diagnostics")
 DISCOVERY_PERIOD_S = 0.5

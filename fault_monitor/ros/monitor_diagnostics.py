@@ -12,7 +12,7 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from fault_monitor.fault_label_msg import level_byte, to_time
+from fault_monitor.ros.stamps import level_byte, to_time
 from fault_monitor.pipeline import STREAMS, MonitorPipeline
 from fault_monitor.verdict import JointVerdict, Level
 

@@ -15,13 +15,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from fault_monitor.dashboard_page import StatusPageServer
-from fault_monitor.dashboard_ros import counters_status, publish_status, subscription_qos
-from fault_monitor.dashboard_runtime import lower_priority
-from fault_monitor.dashboard_status import LiveStatus, load_fusion
-from fault_monitor.dashboard_streams import StreamPlanError, normalize_topic
-from fault_monitor.ros_main import StartupError, run_node
-from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
+from fault_monitor.dashboards.status_page_server import StatusPageServer
+from fault_monitor.dashboards.ros_topics import counters_status, publish_status, subscription_qos
+from fault_monitor.dashboards.event_loop import lower_priority
+from fault_monitor.dashboards.live_status import LiveStatus, load_fusion
+from fault_monitor.dashboards.streams import StreamPlanError, normalize_topic
+from fault_monitor.ros.run import StartupError, run_node
+from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
                                       positive)
 
 

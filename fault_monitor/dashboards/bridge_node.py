@@ -17,15 +17,15 @@ from dataclasses import asdict
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
-from fault_monitor.dashboard_foxglove import DEFAULT_CLIENT_BUFFER, FoxgloveServer
-from fault_monitor.dashboard_ros import (TopicForwarder, counters_status, publish_status, resolve_type,
+from fault_monitor.dashboards.foxglove_server import DEFAULT_CLIENT_BUFFER, FoxgloveServer
+from fault_monitor.dashboards.ros_topics import (TopicForwarder, counters_status, publish_status, resolve_type,
                                         subscription_qos)
-from fault_monitor.dashboard_runtime import lower_priority
-from fault_monitor.dashboard_streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
+from fault_monitor.dashboards.event_loop import lower_priority
+from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
                                              StreamPlanError, has_leading_header)
-from fault_monitor.msg_types import MessageTypeError, message_class, message_definition
-from fault_monitor.ros_main import StartupError, run_node
-from fault_monitor.ros_params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
+from fault_monitor.ros.msg_types import MessageTypeError, message_class, message_definition
+from fault_monitor.ros.run import StartupError, run_node
+from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
                                       positive)
 
 

@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fault_monitor.dashboard_streams import Decimator, header_stamp_ns
-from fault_monitor.fault_label_msg import level_int, parse_stamp, status_values, time_ns
+from fault_monitor.dashboards.streams import Decimator, header_stamp_ns
+from fault_monitor.ros.fault_label import status_values
+from fault_monitor.ros.stamps import level_int, parse_stamp, time_ns
 from fault_monitor.fusion import Fusion, fuse
 from fault_monitor.labels import LABELS
 from fault_monitor.resources import share_path
@@ -55,7 +56,7 @@ class JointStatus:
 
     @classmethod
     def from_status(cls, status) -> "JointStatus":
-        """From a diagnostic_msgs/DiagnosticStatus (fault_monitor.fault_label_msg contract).
+        """From a diagnostic_msgs/DiagnosticStatus (fault_monitor.ros.fault_label contract).
 
         Confidence only where a window was classified: a not-yet-full or stale buffer
         reports 0, which is no probability of anything."""
