@@ -1,8 +1,13 @@
-"""Simulator benchmarks (issue 2).
+"""Simulator benchmarks.
 
 1. Dataset generation: simulated seconds per CPU second, per core (target >= 20x), for
-   the simulation alone and for generate_dataset end to end (simulation + compression).
-2. The live sim_joint node: achieved rate and p99 inter-message interval over 30 s, seen
+   the simulation alone (the default 1 ms RK4 plant step, the 0.1 ms Euler reference on the
+   same episodes, and with 20 % plant-versus-model mismatch) and for generate_dataset end to
+   end (simulation + compression).
+2. Accuracy of the plant step: over one generalization episode per class (8 s of closed-loop
+   motion each), the largest state difference between the RK4 step and the 0.1 ms reference,
+   and each one's error against a converged solution (ten RK4 steps per sample).
+3. The live sim_joint node: achieved rate and p99 inter-message interval over 30 s, seen
    by a subscriber in another process, and the node's CPU.
 
     .venv/bin/python bench/bench_sim.py [--live-seconds 30]
@@ -14,6 +19,7 @@ import argparse
 import shutil
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from common import BIN, Domain, cpu_seconds, print_table, start, stop, write_results
@@ -21,20 +27,47 @@ from common import BIN, Domain, cpu_seconds, print_table, start, stop, write_res
 import numpy as np
 
 from sim_joint.generate_dataset import generate
+from sim_joint.integrator import DEFAULT_INTEGRATOR
 from sim_joint.protocols import generalization_episodes
 from sim_joint.simulator import ArmSimulator
 
+REFERENCE = "euler_0.1ms"
+CONVERGED = "rk4_0.1ms"
 
-def simulation_only(episodes: int = 4) -> float:
-    specs = generalization_episodes(seed=123, num_episodes=episodes)
+
+def simulation_only(integrator: str = DEFAULT_INTEGRATOR, mismatch: float = 0.0, episodes: int = 4) -> float:
+    """Simulated seconds per CPU second over the first `episodes` episodes of seed 123."""
+    specs = generalization_episodes(seed=123, num_episodes=episodes, mismatch_fixed=mismatch)
     cpu = simulated = 0.0
     for spec in specs:
-        sim = ArmSimulator(spec.sim_config(), schedule=spec.schedule())
+        sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
         t = time.process_time()
         sim.run(spec.num_samples)
         cpu += time.process_time() - t
         simulated += spec.duration_s
     return simulated / cpu
+
+
+def accuracy() -> list[dict]:
+    """Largest |q_true| differences (rad) over one 8 s episode per class (seed 123)."""
+    worst = {"healthy": np.zeros(3), "faulty": np.zeros(3)}
+    for spec in generalization_episodes(seed=123, num_episodes=10):
+        q = {}
+        for integrator in (DEFAULT_INTEGRATOR, REFERENCE, CONVERGED):
+            sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
+            q[integrator] = sim.run(spec.num_samples)["q_true"]
+        errors = [np.abs(q[a] - q[b]).max() for a, b in ((DEFAULT_INTEGRATOR, REFERENCE),
+                                                          (REFERENCE, CONVERGED), (DEFAULT_INTEGRATOR, CONVERGED))]
+        kind = "healthy" if spec.fault_joint < 0 else "faulty"
+        worst[kind] = np.maximum(worst[kind], errors)
+    rows = []
+    for kind, (rk4_ref, ref_conv, rk4_conv) in worst.items():
+        episodes = "1 episode" if kind == "healthy" else "9 episodes, F1-F9"
+        rows += [{"figure": f"state error {DEFAULT_INTEGRATOR} vs {REFERENCE}, {kind} ({episodes})",
+                  "value": f"{rk4_ref:.2e}", "unit": "rad (max |q_true| difference)"},
+                 {"figure": f"state error vs converged ({CONVERGED}), {kind}: {REFERENCE} / {DEFAULT_INTEGRATOR}",
+                  "value": f"{ref_conv:.2e} / {rk4_conv:.2e}", "unit": "rad"}]
+    return rows
 
 
 def end_to_end(episodes: int = 20) -> dict:
@@ -108,16 +141,25 @@ def live(seconds: float) -> list[dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--live-seconds", type=float, default=30.0)
+    parser.add_argument("--live-seconds", type=float, default=30.0, help="0: skip the live node")
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
-    rows = [{"figure": "simulation only", "value": f"{simulation_only():.1f}", "unit": "x real time per core"}]
+    fast, reference = simulation_only(), simulation_only(REFERENCE)
+    rows = [{"figure": f"simulation only ({DEFAULT_INTEGRATOR})", "value": f"{fast:.1f}",
+             "unit": "x real time per core"},
+            {"figure": f"simulation only ({REFERENCE}, the reference)", "value": f"{reference:.1f}",
+             "unit": "x real time per core"},
+            {"figure": f"speed-up {DEFAULT_INTEGRATOR} / {REFERENCE}", "value": f"{fast / reference:.2f}", "unit": "x"},
+            {"figure": f"simulation only ({DEFAULT_INTEGRATOR}, 20 % model mismatch)",
+             "value": f"{simulation_only(mismatch=0.2):.1f}", "unit": "x real time per core"}]
+    rows += accuracy()
     e2e = end_to_end(args.episodes)
     rows.append({"figure": f"generate_dataset end to end ({e2e['workers']} workers)",
                  "value": f"{e2e['realtime_per_core']:.1f}", "unit": "x real time per core"})
     rows.append({"figure": "generate_dataset wall", "value": f"{e2e['simulated_s'] / e2e['wall_s']:.1f}",
                  "unit": "x real time (all cores)"})
-    rows += live(args.live_seconds)
+    if args.live_seconds > 0:
+        rows += live(args.live_seconds)
     print_table(rows)
     write_results("bench_sim", rows, {"live_seconds": args.live_seconds, "episodes": args.episodes})
 

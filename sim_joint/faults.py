@@ -2,6 +2,8 @@
 
 Sensor:   y = lambda * q + f_b        (the controller and /joint_states see y)
 Actuator: tau = rho * tau_cmd + f_a   (the arm receives tau; the torque sensor measures it)
+FaultState.sensor_output / actuator_output are these equations as the simulator's loop
+applies them (with the encoder's noise and quantisation, and the drive's saturation).
 
 Severity ranges (chosen, documented in README "Fault model"): gain errors of 5-25 % on
 the sensor and 10-50 % on the actuator, sensor offsets of 1-3 degrees, actuator offsets
@@ -164,8 +166,16 @@ class FaultState:
         self.labels[joint] = fault.label
         self.class_ids[joint] = fault.label.class_id
 
-    def sensor_output(self, q: np.ndarray) -> np.ndarray:
-        return self.sensor_gain * q + self.sensor_offset
+    def sensor_output(self, q: np.ndarray, noise: np.ndarray, resolution: float) -> np.ndarray:
+        """What the position sensors read: y = lambda (q + n) + f_b, quantised to the encoder's
+        resolution (a frozen sensor, lambda = 0, reads its last value f_b)."""
+        return np.rint((self.sensor_gain * (q + noise) + self.sensor_offset) / resolution) * resolution
 
-    def actuator_output(self, tau_cmd: np.ndarray) -> np.ndarray:
-        return self.actuator_gain * tau_cmd + self.actuator_offset
+    def sensor_velocity(self, v: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """The velocity estimate, the derivative of the same faulty sensor: lambda (v + n)."""
+        return self.sensor_gain * (v + noise)
+
+    def actuator_output(self, tau_cmd: np.ndarray, torque_limit: np.ndarray) -> np.ndarray:
+        """The torque the joints receive: rho tau_cmd + f_a, saturated at the drive's limit."""
+        tau = self.actuator_gain * tau_cmd + self.actuator_offset
+        return np.minimum(np.maximum(tau, -torque_limit, out=tau), torque_limit, out=tau)

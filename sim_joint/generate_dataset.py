@@ -1,6 +1,13 @@
 """`generate_dataset`: simulate episodes of a protocol without ROS and write them to disk.
 
     generate_dataset --protocol generalization --episodes 400 --seed 1 --out data/gen
+    generate_dataset --episodes 400 --seed 1 --mismatch 0.1 --out data/gen_mismatch
+
+--mismatch M trains with plant-versus-model mismatch: each episode's plant deviates from the
+nominal model by a relative magnitude drawn uniform in [0, M] (link masses, centres of mass,
+inertias, friction, rotor inertia, payload; sim_joint/mismatch.py); --mismatch-fixed M gives
+every episode magnitude M (benches). episodes.jsonl stores each episode's magnitude
+(`mismatch`) and the payload ESTIMATE (`payload_kg`): what the controller and a monitor know.
 
 Deterministic per seed (each episode has its own seed derived from the dataset seed and
 its id), parallel over the available cores, one episode in memory per worker.
@@ -12,41 +19,51 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
 
 from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
+from sim_joint.integrator import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
+from sim_joint.mismatch import MAX_MISMATCH
 from sim_joint.protocols import PROTOCOLS, EpisodeSpec, episodes_for
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import STREAMS, ArmSimulator
 
 
-def simulate(spec: EpisodeSpec) -> dict:
+def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR) -> dict:
     """Run one episode; returns every stream (n, 6) and `label`."""
-    sim = ArmSimulator(spec.sim_config(), schedule=spec.schedule())
+    sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
     out = sim.run(spec.num_samples)
     return {name: out[name] for name in STREAMS} | {"label": out.label}
 
 
-def _work(args: tuple[Path, dict]) -> tuple[EpisodeRecord, float]:
-    root, spec_dict = args
+def _work(args: tuple[Path, dict, str]) -> tuple[EpisodeRecord, float]:
+    root, spec_dict, integrator = args
     start = time.process_time()
-    arrays = simulate(EpisodeSpec.from_dict(spec_dict))
+    arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator)
     record = write_episode(root, spec_dict, arrays)
     return record, time.process_time() - start
 
 
 def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = None, workers: int | None = None,
-             progress: bool = True, limit: int | None = None) -> dict:
+             progress: bool = True, limit: int | None = None, mismatch_max: float = 0.0,
+             mismatch_fixed: float | None = None, integrator: str = DEFAULT_INTEGRATOR) -> dict:
     """Write the dataset; returns throughput figures (simulated s per CPU s).
 
-    limit keeps only the first `limit` episodes of the protocol (quick checks)."""
-    specs = episodes_for(protocol, seed, num_episodes)[:limit]
-    write_header(out, protocol, seed, JOINT_NAMES, STREAMS, {"num_episodes": len(specs)})
+    limit keeps only the first `limit` episodes of the protocol (quick checks); mismatch_max
+    and mismatch_fixed: plant-versus-model mismatch (module doc); integrator: see
+    sim_joint/integrator.py (euler_0.1ms reproduces datasets made before rk4_1ms)."""
+    check_integrator(integrator)
+    specs = episodes_for(protocol, seed, num_episodes, mismatch_max, mismatch_fixed)[:limit]
+    mismatch = ({"mode": "fixed", "magnitude": mismatch_fixed} if mismatch_fixed is not None
+                else {"mode": "uniform", "max": mismatch_max} if mismatch_max else {"mode": "none"})
+    write_header(out, protocol, seed, JOINT_NAMES, STREAMS,
+                 {"num_episodes": len(specs), "mismatch": mismatch, "integrator": integrator})
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
-    jobs = [(out, spec.to_dict()) for spec in specs]
+    jobs = [(out, spec.to_dict(), integrator) for spec in specs]
     cpu = 0.0
     wall = time.perf_counter()
     records = []
@@ -84,12 +101,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="output directory (created)")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     parser.add_argument("--limit", type=int, default=None, help="only the first N episodes (quick checks)")
+    parser.add_argument("--integrator", choices=tuple(INTEGRATORS), default=DEFAULT_INTEGRATOR,
+                        help="the plant's integrator (sim_joint/integrator.py); euler_0.1ms reproduces older datasets")
+    mismatch = parser.add_mutually_exclusive_group()
+    mismatch.add_argument("--mismatch", type=float, default=0.0, metavar="M",
+                          help=f"plant-versus-model mismatch drawn per episode uniform in [0, M], M <= {MAX_MISMATCH} "
+                          "(generalization protocol; default 0: the plant is the nominal model)")
+    mismatch.add_argument("--mismatch-fixed", type=float, default=None, metavar="M",
+                          help="every episode's mismatch exactly M (benches)")
     args = parser.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         parser.error("--episodes must be >= 1")
     if args.out.exists() and any(args.out.iterdir()):
         parser.error(f"--out {args.out} exists and is not empty")
-    stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers, limit=args.limit)
+    for flag, value in (("--mismatch", args.mismatch), ("--mismatch-fixed", args.mismatch_fixed)):
+        if value is not None and not 0.0 <= value <= MAX_MISMATCH:  # NaN fails too
+            parser.error(f"{flag} must lie in [0, {MAX_MISMATCH}], got {value}")
+    if args.protocol == "paper" and (args.mismatch or args.mismatch_fixed is not None):
+        parser.error("--mismatch and --mismatch-fixed apply to the generalization protocol only")
+    stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers, limit=args.limit,
+                     mismatch_max=args.mismatch, mismatch_fixed=args.mismatch_fixed, integrator=args.integrator)
     print(f"wrote {stats['episodes']} episodes ({stats['simulated_s']:.0f} simulated s) to {args.out} in "
           f"{stats['wall_s']:.1f} s wall; {stats['realtime_per_core']:.1f}x real time per core")
     return 0

@@ -10,6 +10,12 @@ generalization  Randomised trajectories (amplitude, frequency, phase, offset), p
                 0-3 kg, noise x0.5-2, random label, joint, severity and onset time.
                 Windows come from every joint. The split is by EPISODE (70/15/15,
                 stratified by label), so no test window overlaps a training window.
+                Optionally with plant-versus-model mismatch (sim_joint/mismatch.py):
+                `mismatch_max` m draws each episode's magnitude uniform in [0, m];
+                `mismatch_fixed` gives every episode the same magnitude (benches). The
+                magnitude is drawn from its own random stream, so the rest of every
+                episode (trajectory, payload, fault, seed, split) is the same with and
+                without it; its perturbation is seeded by the episode's seed.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import numpy as np
 
 from fault_monitor.labels import HEALTHY, LABELS, get_label
 from sim_joint.faults import HEALTHY_JOINT, JointFault, nominal_fault, sample_fault
+from sim_joint.mismatch import MAX_MISMATCH, ModelMismatch
 from sim_joint.robot import ACCELERATION_LIMIT, HOME, NUM_JOINTS, load_robot
 from sim_joint.simulator import NoiseConfig, ScheduledFault, SimConfig
 from sim_joint.trajectory import SineTrajectory
@@ -33,6 +40,7 @@ GENERALIZATION_DURATION_S = 8.0
 GENERALIZATION_ONSET_S = (1.5, 4.0)
 GENERALIZATION_SPLIT = (0.7, 0.15, 0.15)
 SPLITS = ("train", "val", "test")
+_MISMATCH_STREAM = 0x6D6D  # the magnitudes' own random stream (module doc)
 
 _TORQUE_LIMIT = load_robot().torque_limit
 _VELOCITY_LIMIT = load_robot().velocity_limit
@@ -55,10 +63,15 @@ class EpisodeSpec:
     onset_s: float
     window_joints: tuple[int, ...]  # joints whose windows the dataset uses
     split: str | None          # train/val/test, or None when windows are split (paper)
+    # Relative plant-versus-model mismatch (0: the plant is the nominal model). payload_kg is
+    # then the payload ESTIMATE the controller and the monitor are told; the plant's true
+    # payload and inertias differ, seeded by `seed` (sim_joint/mismatch.py).
+    mismatch: float = 0.0
 
     def sim_config(self) -> SimConfig:
         return SimConfig(trajectory=self.trajectory, payload_kg=self.payload_kg,
-                         noise=NoiseConfig(scale=self.noise_scale), seed=self.seed)
+                         noise=NoiseConfig(scale=self.noise_scale), seed=self.seed,
+                         mismatch=ModelMismatch(self.mismatch, self.seed))
 
     def schedule(self) -> list[ScheduledFault]:
         if self.fault_joint < 0:
@@ -131,10 +144,29 @@ def _stratified_splits(labels: list[str], fractions: tuple[float, ...], rng: np.
     return out
 
 
-def generalization_episodes(seed: int, num_episodes: int) -> list[EpisodeSpec]:
-    """num_episodes random episodes, labels balanced F1..F10, split by episode."""
+def _mismatch_magnitudes(seed: int, num_episodes: int, mismatch_max: float,
+                         mismatch_fixed: float | None) -> list[float]:
+    """Per episode: uniform in [0, mismatch_max], or mismatch_fixed for all (see module doc)."""
+    if mismatch_fixed is not None and mismatch_max:
+        raise ValueError("give mismatch_max (drawn per episode) or mismatch_fixed, not both")
+    for name, value in (("mismatch_max", mismatch_max), ("mismatch_fixed", mismatch_fixed)):
+        if value is not None and not (math.isfinite(value) and 0.0 <= value <= MAX_MISMATCH):
+            raise ValueError(f"{name} must lie in [0, {MAX_MISMATCH}], got {value}")
+    if mismatch_fixed is not None:
+        return [float(mismatch_fixed)] * num_episodes
+    if not mismatch_max:
+        return [0.0] * num_episodes
+    rng = np.random.default_rng([seed, _MISMATCH_STREAM])
+    return [float(x) for x in rng.uniform(0.0, mismatch_max, num_episodes)]
+
+
+def generalization_episodes(seed: int, num_episodes: int, mismatch_max: float = 0.0,
+                            mismatch_fixed: float | None = None) -> list[EpisodeSpec]:
+    """num_episodes random episodes, labels balanced F1..F10, split by episode; optionally
+    with plant-versus-model mismatch (module doc)."""
     if num_episodes < 1:
         raise ValueError("num_episodes must be >= 1")
+    mismatches = _mismatch_magnitudes(seed, num_episodes, mismatch_max, mismatch_fixed)
     rng = np.random.default_rng(seed)
     labels = [LABELS[i % len(LABELS)].code for i in range(num_episodes)]
     rng.shuffle(labels)
@@ -150,15 +182,19 @@ def generalization_episodes(seed: int, num_episodes: int) -> list[EpisodeSpec]:
             payload_kg=float(rng.uniform(0.0, 3.0)), noise_scale=float(rng.uniform(0.5, 2.0)),
             label=code, fault_joint=joint, fault=fault,
             onset_s=float(np.round(rng.uniform(*GENERALIZATION_ONSET_S), 3)),
-            window_joints=tuple(range(NUM_JOINTS)), split=split))
+            window_joints=tuple(range(NUM_JOINTS)), split=split, mismatch=mismatches[eid]))
     return specs
 
 
-def episodes_for(protocol: str, seed: int, num_episodes: int | None = None) -> list[EpisodeSpec]:
+def episodes_for(protocol: str, seed: int, num_episodes: int | None = None, mismatch_max: float = 0.0,
+                 mismatch_fixed: float | None = None) -> list[EpisodeSpec]:
     if protocol == "paper":
+        if mismatch_max or mismatch_fixed is not None:
+            raise ValueError("model mismatch is an option of the generalization protocol; the paper protocol has none")
         return paper_episodes(seed)
     if protocol == "generalization":
-        return generalization_episodes(seed, num_episodes if num_episodes is not None else 400)
+        return generalization_episodes(seed, num_episodes if num_episodes is not None else 400,
+                                       mismatch_max, mismatch_fixed)
     raise ValueError(f"unknown protocol {protocol!r}; expected one of {PROTOCOLS}")
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,8 @@ PAYLOAD_RADIUS = 0.03
 ARMATURE = np.array([0.20, 0.20, 0.12, 0.03, 0.03, 0.03])
 # Viscous joint friction (N m s/rad): chosen, of the order of a harmonic-drive joint's
 # (10-15 % of rated torque at full speed). The controller compensates its nominal value;
-# it is also what slows a joint whose actuator has failed (F7) as it falls.
+# it is also what slows a joint whose actuator has failed (F7) as it falls. Nominal: a plant
+# with model mismatch (sim_joint/mismatch.py) has its own, in Robot.friction.
 VISCOUS_FRICTION = np.array([8.0, 8.0, 6.0, 1.5, 1.5, 1.5])
 
 URDF_PATH = "models/aubo_i3.urdf"
@@ -36,13 +37,15 @@ URDF_PATH = "models/aubo_i3.urdf"
 
 @dataclass
 class Robot:
-    """A Pinocchio model of the arm plus the limits the simulator enforces."""
+    """A Pinocchio model of the arm (reflected rotor inertia in model.armature), its viscous
+    friction, and the limits the simulator enforces."""
 
     model: pin.Model
     position_limit: np.ndarray
     velocity_limit: np.ndarray
     torque_limit: np.ndarray
     payload_kg: float
+    friction: np.ndarray = field(default_factory=lambda: VISCOUS_FRICTION.copy())  # N m s/rad per joint
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -58,10 +61,7 @@ def load_robot(payload_kg: float = 0.0, urdf: str | Path | None = None, armature
     names = tuple(model.names[i] for i in range(1, model.njoints))
     if names != JOINT_NAMES:
         raise ValueError(f"{path}: expected joints {JOINT_NAMES}, found {names}")
-    if payload_kg > 0.0:
-        inertia = pin.Inertia.FromSphere(payload_kg, PAYLOAD_RADIUS)
-        placement = pin.SE3(np.eye(3), PAYLOAD_COM)
-        model.inertias[NUM_JOINTS] = model.inertias[NUM_JOINTS] + placement.act(inertia)
+    attach_payload(model, payload_kg)
     if armature:
         model.armature[:] = ARMATURE
     return Robot(
@@ -71,6 +71,14 @@ def load_robot(payload_kg: float = 0.0, urdf: str | Path | None = None, armature
         torque_limit=np.array(model.effortLimit, dtype=float),
         payload_kg=payload_kg,
     )
+
+
+def attach_payload(model: pin.Model, payload_kg: float) -> None:
+    """Add a payload (the documented sphere out of the flange) to wrist3_Link's inertia."""
+    if payload_kg > 0.0:
+        inertia = pin.Inertia.FromSphere(payload_kg, PAYLOAD_RADIUS)
+        placement = pin.SE3(np.eye(3), PAYLOAD_COM)
+        model.inertias[NUM_JOINTS] = model.inertias[NUM_JOINTS] + placement.act(inertia)
 
 
 def gravity_torque(robot: Robot, q: np.ndarray) -> np.ndarray:

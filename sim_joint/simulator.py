@@ -1,24 +1,29 @@
-"""Closed-loop simulation of the arm: Pinocchio forward dynamics at 0.1 ms, 1 kHz control.
+"""Closed-loop simulation of the arm: Pinocchio forward dynamics, 1 kHz control.
 
 Per 1 ms sample k (time t_k = k ms):
-  1. sensors read the true state:  y = lambda (q + n_q) + f_b, quantised to the encoder
-     resolution; velocity lambda (v + n_v)  (the derivative of the same faulty sensor);
-  2. the computed-torque controller, with the arm's model (payload included, as set on a
-     real controller), sees only the sensors:
+  1. sensors read the true state (FaultState.sensor_output):  y = lambda (q + n_q) + f_b,
+     quantised to the encoder resolution; velocity lambda (v + n_v) (the derivative of the
+     same faulty sensor);
+  2. the computed-torque controller, with its model of the arm (the nominal model and the
+     payload it is told, as set on a real controller), sees only the sensors:
         tau_cmd = RNEA(y, yd, qdd_ref + Kp (q_ref - y) + Kd (qd_ref - yd)) + b_v yd,
      saturated at the torque limit; the drive then limits speed as servo drives do, from
      its own motor encoder (healthy even when the link sensor fails): beyond the joint's
      velocity limit it brakes, tau_cmd -= D (v - clip(v, -v_max, v_max)). A frozen
      encoder (F3) therefore drives its joint to the stop at the speed limit, not at
      whatever speed saturated torque reaches;
-  3. the actuator delivers tau = sat(rho tau_cmd + f_a), held for the next 1 ms; the joint
-     torque sensor measures tau + n_tau;
-  4. ten 0.1 ms semi-implicit Euler steps of  qdd = ABA(q, v, tau - b_v v_k + tau_stop)
-     (viscous friction b_v v evaluated once per 1 ms sample: over 1 ms it changes by under
-     2 % of itself, and the saving keeps generation above 20x real time per core).
+  3. the actuator delivers tau = sat(rho tau_cmd + f_a) (FaultState.actuator_output), held
+     for the next 1 ms; the joint torque sensor measures tau + n_tau;
+  4. the plant integrates  qdd = ABA(q, v, tau - b_v v_k + tau_stop)  over the sample
+     (sim_joint/integrator.py: one 1 ms RK4 step by default, 0.1 ms steps near the stops;
+     viscous friction b_v v evaluated once per sample, at its start).
 The sample published for t_k is (y, yd, tau_meas) with the command (q_ref, qd_ref, tau_cmd).
 tau_stop is a stiff spring-damper at the position limits, felt only past them (a frozen
 sensor or a limp joint can drive a joint into its stop).
+
+The plant is the controller's model unless SimConfig.mismatch makes it differ
+(sim_joint/mismatch.py): then the arm that moves has its own masses, centres of mass,
+inertias, friction, rotor inertia and payload, while the controller keeps the nominal ones.
 """
 
 from __future__ import annotations
@@ -29,12 +34,12 @@ import numpy as np
 import pinocchio as pin
 
 from fault_monitor.labels import FaultLabel
-from sim_joint.faults import FaultState, JointFault, HEALTHY_JOINT
-from sim_joint.robot import NUM_JOINTS, VISCOUS_FRICTION, Robot, load_robot
+from sim_joint.faults import FaultState, JointFault
+from sim_joint.integrator import DEFAULT_INTEGRATOR, SAMPLE_PERIOD_S, PlantDynamics, check_integrator
+from sim_joint.mismatch import ModelMismatch, plant_robot
+from sim_joint.robot import NUM_JOINTS, load_robot
 from sim_joint.trajectory import SineTrajectory
 
-SAMPLE_PERIOD_S = 1e-3
-SUBSTEPS = 10                      # 0.1 ms integration step
 ENCODER_BITS = 19                  # single-turn absolute encoder
 CHUNK = 10_000                     # samples whose reference and noise are prepared at once
 
@@ -74,11 +79,19 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
+    """One simulated arm. payload_kg is what the controller is told (the plant carries it too
+    unless `mismatch` makes the plant differ from the controller's model)."""
+
     trajectory: SineTrajectory = field(default_factory=SineTrajectory)
     payload_kg: float = 0.0
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     seed: int = 0
+    mismatch: ModelMismatch = field(default_factory=ModelMismatch)
+    integrator: str = DEFAULT_INTEGRATOR  # sim_joint/integrator.py
+
+    def __post_init__(self) -> None:
+        check_integrator(self.integrator)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -111,14 +124,14 @@ class Streams:
 class ArmSimulator:
     """The simulated arm in closed loop. Offline and live use the same `advance` loop."""
 
-    def __init__(self, config: SimConfig = SimConfig(), schedule: list[ScheduledFault] | None = None,
-                 robot: Robot | None = None) -> None:
+    def __init__(self, config: SimConfig = SimConfig(), schedule: list[ScheduledFault] | None = None) -> None:
         self.config = config
-        self.robot = robot if robot is not None else load_robot(config.payload_kg)
-        self.robot_for_control = self.robot  # the controller's model: same arm, same payload
+        # The controller's model: the nominal arm with the payload it is told. The plant (the
+        # arm that moves) is the same model unless config.mismatch perturbs it.
+        self.robot_for_control = load_robot(config.payload_kg)
+        self.robot = plant_robot(config.mismatch, config.payload_kg) if config.mismatch.active \
+            else self.robot_for_control
         config.trajectory.check_limits(self.robot.velocity_limit, self.robot.position_limit)
-        self._model = self.robot.model
-        self._data = self._model.createData()
         self._ctrl_data = self.robot_for_control.model.createData()
         self._rng = np.random.default_rng(config.seed)
         self.faults = FaultState(NUM_JOINTS)
@@ -129,21 +142,18 @@ class ArmSimulator:
         self.q = np.array(q0, dtype=float)
         self.v = np.array(v0, dtype=float)
         self._last_y = self.q.copy()
+        self._plant = PlantDynamics(self.robot, self.q, config.integrator)
         self._kp = config.controller.kp
         self._kd = config.controller.kd
         noise = config.noise
         self._noise_std = np.stack([np.full(NUM_JOINTS, noise.position_std), np.full(NUM_JOINTS, noise.velocity_std),
                                     np.asarray(noise.torque_std, dtype=float)]) * noise.scale
         self._resolution = noise.resolution
-        self._tau_limit = self.robot.torque_limit
-        self._q_limit = self.robot.position_limit
-        self._stop_margin = 0.1
-        # Stop stiffness/damping scaled by each joint's inertia: a 200 Hz, well-damped stop.
-        inertia = np.diag(pin.crba(self._model, self._model.createData(), self.q)).copy()
-        w = 2 * np.pi * 200.0
-        self._stop_k = inertia * w * w
-        self._stop_c = inertia * 2 * 0.7 * w
-        # Drive speed limiter: removes half of a velocity excess per 1 ms sample.
+        self._tau_limit = self.robot_for_control.torque_limit
+        # Drive speed limiter (the drive's own tuning, from the nominal inertia): removes half of
+        # a velocity excess per 1 ms sample.
+        cmodel = self.robot_for_control.model
+        inertia = np.diag(pin.crba(cmodel, cmodel.createData(), self.q)).copy()
         self._brake = 0.5 * inertia / SAMPLE_PERIOD_S
 
     @property
@@ -158,10 +168,6 @@ class ArmSimulator:
     def inject(self, joint: int, fault: JointFault) -> None:
         """Apply `fault` on `joint` from the next sample on (HEALTHY_JOINT clears)."""
         self.faults.set(joint, fault, last_reading=float(self._last_y[joint]))
-
-    def clear_faults(self) -> None:
-        for j in range(NUM_JOINTS):
-            self.inject(j, HEALTHY_JOINT)
 
     def _apply_due_events(self, t: float) -> None:
         while self._next_event < len(self._schedule) and self._schedule[self._next_event].time_s <= t + 1e-12:
@@ -188,17 +194,12 @@ class ArmSimulator:
         noise = self._rng.standard_normal((count, 3, NUM_JOINTS)) * self._noise_std
         noise_q, noise_v = noise[:, 0], noise[:, 1]
 
-        model, data, cdata = self._model, self._data, self._ctrl_data
-        cmodel = self.robot_for_control.model
-        aba, rnea = pin.aba, pin.rnea
-        faults = self.faults
-        kp, kd = self._kp, self._kd
-        res = self._resolution
-        tau_limit, neg_limit, q_limit = self._tau_limit, -self._tau_limit, self._q_limit
-        stop_band = q_limit - self._stop_margin
+        cmodel, cdata, rnea = self.robot_for_control.model, self._ctrl_data, pin.rnea
+        faults, plant_step = self.faults, self._plant.step
+        kp, kd, res = self._kp, self._kd, self._resolution
+        tau_limit, neg_limit = self._tau_limit, -self._tau_limit
         v_limit, neg_v_limit = self.robot.velocity_limit, -self.robot.velocity_limit
-        friction = VISCOUS_FRICTION
-        h = SAMPLE_PERIOD_S / SUBSTEPS
+        friction = self.robot_for_control.friction  # the controller compensates the nominal friction
         y_o, yd_o, tm_o, tc_o = arrays["q_sensor"], arrays["v_sensor"], arrays["tau_meas"], arrays["tau_cmd"]
         qt_o, lab_o = arrays["q_true"], out.label
         q, v = self.q, self.v
@@ -207,38 +208,24 @@ class ArmSimulator:
             i = start + c
             if self._next_event < len(schedule):
                 self._apply_due_events(self.k * SAMPLE_PERIOD_S)
-            gain = faults.sensor_gain
             # 1. sensors
-            y = np.rint((gain * (q + noise_q[c]) + faults.sensor_offset) / res) * res
-            yd = gain * (v + noise_v[c])
+            y = faults.sensor_output(q, noise_q[c], res)
+            yd = faults.sensor_velocity(v, noise_v[c])
             # 2. controller
             tau_cmd = rnea(cmodel, cdata, y, yd, ff_acc[c] - (kp * y + kd * yd)) + friction * yd
             if (np.abs(v) > v_limit).any():
                 tau_cmd -= self._brake * (v - np.minimum(np.maximum(v, neg_v_limit), v_limit))
             np.minimum(np.maximum(tau_cmd, neg_limit, out=tau_cmd), tau_limit, out=tau_cmd)
             # 3. actuator
-            tau = faults.actuator_gain * tau_cmd + faults.actuator_offset
-            np.minimum(np.maximum(tau, neg_limit, out=tau), tau_limit, out=tau)
+            tau = faults.actuator_output(tau_cmd, tau_limit)
             qt_o[i] = q
             y_o[i] = y
             yd_o[i] = yd
             tm_o[i] = tau
             tc_o[i] = tau_cmd
             lab_o[i] = faults.class_ids
-            # 4. dynamics
-            if (np.abs(q) > stop_band).any():
-                for _ in range(SUBSTEPS):
-                    over = np.abs(q) - q_limit
-                    stop = np.where(over > 0, -self._stop_k * np.sign(q) * over - self._stop_c * v, 0.0)
-                    v += aba(model, data, q, v, tau - friction * v + stop) * h
-                    q += v * h
-            else:
-                # Friction is evaluated at the 1 kHz sample rate (see module doc); the
-                # rigid-body dynamics are integrated at 0.1 ms.
-                tau_net = tau - friction * v
-                for _ in range(SUBSTEPS):
-                    v += aba(model, data, q, v, tau_net) * h
-                    q += v * h
+            # 4. dynamics: (q, v) in place to the next sample
+            plant_step(q, v, tau)
             self._last_y = y
             self.k += 1
         tm_o[start:end] += noise[:, 2]  # the torque sensor's noise

@@ -10,28 +10,54 @@ from sim_joint.faults import (
 )
 
 
+RESOLUTION = 2 * np.pi / 2 ** 19  # the simulator's encoder (NoiseConfig default)
+NO_NOISE = np.zeros(2)
+
+
 def test_sensor_and_actuator_equations():
     state = FaultState(2)
     state.set(0, JointFault(sensor_gain=0.9, sensor_offset=0.01))
     state.set(1, JointFault(actuator_gain=0.8, actuator_offset=-2.0))
     q = np.array([1.0, 2.0])
-    np.testing.assert_allclose(state.sensor_output(q), [0.9 * 1.0 + 0.01, 2.0])
-    np.testing.assert_allclose(state.actuator_output(np.array([10.0, 10.0])), [10.0, 0.8 * 10.0 - 2.0])
+    np.testing.assert_allclose(state.sensor_output(q, NO_NOISE, RESOLUTION), [0.9 * 1.0 + 0.01, 2.0],
+                               atol=RESOLUTION / 2)
+    np.testing.assert_allclose(state.actuator_output(np.array([10.0, 10.0]), np.array([100.0, 100.0])),
+                               [10.0, 0.8 * 10.0 - 2.0])
+
+
+def test_sensor_output_is_noisy_then_quantised_to_the_encoder():
+    state = FaultState(2)
+    state.set(1, JointFault(sensor_gain=0.8, sensor_offset=-0.02))
+    q, noise = np.array([0.3, -1.1]), np.array([4e-5, -3e-5])
+    y = state.sensor_output(q, noise, RESOLUTION)
+    np.testing.assert_allclose(y / RESOLUTION, np.round(y / RESOLUTION), atol=1e-6)  # whole encoder counts
+    np.testing.assert_allclose(y, [0.3 + 4e-5, 0.8 * (-1.1 - 3e-5) - 0.02], atol=RESOLUTION / 2)
+    # the velocity estimate is the same faulty sensor's derivative: lambda (v + n)
+    np.testing.assert_allclose(state.sensor_velocity(np.array([0.5, 0.5]), np.array([1e-3, 1e-3])),
+                               [0.501, 0.8 * 0.501])
+
+
+def test_actuator_output_saturates_at_the_drive_limit():
+    state = FaultState(2)
+    state.set(0, JointFault(actuator_offset=5.0))
+    tau = state.actuator_output(np.array([28.0, -45.0]), np.array([30.0, 30.0]))
+    np.testing.assert_array_equal(tau, [30.0, -30.0])
 
 
 def test_sensor_malfunction_lambda_zero_freezes_at_the_last_reading():
     state = FaultState(1)
-    state.set(0, nominal_fault("F3", 100.0), last_reading=0.42)
+    last = np.round(0.42 / RESOLUTION) * RESOLUTION  # a reading is a whole number of counts
+    state.set(0, nominal_fault("F3", 100.0), last_reading=last)
     assert state.sensor_gain[0] == 0.0
     for q in (0.0, 1.0, -3.0):
-        assert state.sensor_output(np.array([q]))[0] == pytest.approx(0.42)
+        assert state.sensor_output(np.array([q]), np.array([1e-5]), RESOLUTION)[0] == last
     assert state.labels[0] is get_label("F3")
 
 
 def test_actuator_malfunction_rho_zero_delivers_no_torque():
     state = FaultState(1)
     state.set(0, nominal_fault("F7", 100.0))
-    assert state.actuator_output(np.array([55.0]))[0] == 0.0
+    assert state.actuator_output(np.array([55.0]), np.array([100.0]))[0] == 0.0
     assert state.labels[0] is get_label("F7")
 
 

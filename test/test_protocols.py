@@ -1,4 +1,8 @@
-"""Data protocols: the paper protocol's counts and the generalization protocol's episode split."""
+"""Data protocols: the paper protocol's counts, the generalization protocol's episode split and its
+model-mismatch option, and generate_dataset's command line."""
+
+import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -7,8 +11,10 @@ from fault_monitor.dataset import Dataset
 from fault_monitor.fusion import Fusion
 from fault_monitor.labels import CODES
 from fault_monitor.windows import build_windows
-from sim_joint.generate_dataset import generate
-from sim_joint.protocols import (PAPER_HOP, generalization_episodes, paper_episodes, paper_windows_per_condition)
+from sim_joint.generate_dataset import generate, main, simulate
+from sim_joint.mismatch import ModelMismatch
+from sim_joint.protocols import (PAPER_HOP, EpisodeSpec, episodes_for, generalization_episodes, paper_episodes,
+                                 paper_windows_per_condition)
 
 
 def test_paper_protocol_has_one_8s_condition_per_label_and_joint():
@@ -83,3 +89,63 @@ def test_paper_windows_are_split_at_random_and_leak(tmp_path):
     np.testing.assert_allclose(fractions, protocols.PAPER_SPLIT, atol=0.01)
     # the same stream (episode) feeds train and test: overlapping windows on both sides
     assert set(ws.stream[ws.split == 0].tolist()) & set(ws.stream[ws.split == 2].tolist())
+
+
+def test_mismatch_is_drawn_per_episode_and_changes_nothing_else():
+    plain = generalization_episodes(seed=4, num_episodes=30)
+    drawn = generalization_episodes(seed=4, num_episodes=30, mismatch_max=0.1)
+    fixed = generalization_episodes(seed=4, num_episodes=30, mismatch_fixed=0.2)
+    assert all(s.mismatch == 0.0 for s in plain)
+    magnitudes = [s.mismatch for s in drawn]
+    assert all(0.0 <= m <= 0.1 for m in magnitudes) and len(set(magnitudes)) == 30
+    assert drawn == generalization_episodes(seed=4, num_episodes=30, mismatch_max=0.1)
+    assert all(s.mismatch == 0.2 for s in fixed)
+    for a, b, c in zip(plain, drawn, fixed):
+        assert replace(b, mismatch=0.0) == a and replace(c, mismatch=0.0) == a
+    spec = drawn[0]
+    assert spec.sim_config().mismatch == ModelMismatch(spec.mismatch, spec.seed)
+    assert spec.sim_config().payload_kg == spec.payload_kg  # the controller is told the estimate
+    assert EpisodeSpec.from_dict(spec.to_dict()) == spec
+
+
+def test_episode_specs_written_before_mismatch_existed_still_load():
+    d = generalization_episodes(seed=4, num_episodes=1)[0].to_dict()
+    del d["mismatch"]
+    assert EpisodeSpec.from_dict(d).mismatch == 0.0
+
+
+def test_bad_mismatch_options_are_refused():
+    with pytest.raises(ValueError, match="not both"):
+        generalization_episodes(seed=1, num_episodes=5, mismatch_max=0.1, mismatch_fixed=0.1)
+    with pytest.raises(ValueError, match="mismatch_max must lie in"):
+        generalization_episodes(seed=1, num_episodes=5, mismatch_max=0.9)
+    with pytest.raises(ValueError, match="generalization protocol"):
+        episodes_for("paper", 1, mismatch_fixed=0.1)
+
+
+def test_generate_dataset_with_mismatch_stores_magnitude_and_payload_estimate(tmp_path, capsys):
+    out = tmp_path / "mm"
+    assert main(["--episodes", "10", "--limit", "2", "--seed", "2", "--mismatch", "0.1", "--workers", "1",
+                 "--out", str(out)]) == 0
+    ds = Dataset(out)
+    assert ds.header["mismatch"] == {"mode": "uniform", "max": 0.1}
+    lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    expected = generalization_episodes(seed=2, num_episodes=10, mismatch_max=0.1)[:2]
+    assert [line["spec"]["mismatch"] for line in lines] == [s.mismatch for s in expected]
+    assert [line["spec"]["payload_kg"] for line in lines] == [s.payload_kg for s in expected]
+    record, arrays = next(ds.episodes())
+    nominal = simulate(replace(EpisodeSpec.from_dict(record.spec), mismatch=0.0))
+    assert not np.allclose(arrays["tau_meas"], nominal["tau_meas"].astype(np.float32))  # the plant differed
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--mismatch", "0.6"], "--mismatch must lie in [0, 0.5]"),
+    (["--mismatch-fixed", "nan"], "--mismatch-fixed must lie in"),
+    (["--mismatch", "0.1", "--mismatch-fixed", "0.1"], "not allowed with argument"),
+    (["--protocol", "paper", "--mismatch", "0.1"], "generalization protocol only"),
+])
+def test_generate_dataset_refuses_bad_mismatch_arguments(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args, "--out", str(tmp_path / "never")])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()

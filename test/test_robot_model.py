@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sim_joint.robot import ACCELERATION_LIMIT, HOME, JOINT_NAMES, gravity_torque, load_robot
+from sim_joint.robot import ACCELERATION_LIMIT, HOME, JOINT_NAMES, VISCOUS_FRICTION, gravity_torque, load_robot
 
 # Reference figure: Pinocchio generalized gravity at the home pose, no payload.
 REFERENCE_GRAVITY = np.array([0.0, 8.47, -5.68, -0.42, 0.0, 0.0])
@@ -50,3 +50,10 @@ def test_armature_is_used_by_the_dynamics():
     data = robot.model.createData()
     m = pin.crba(robot.model, data, HOME)
     assert np.all(np.diag(m) >= robot.model.armature)
+
+
+def test_friction_is_a_property_of_each_robot():
+    a, b = load_robot(), load_robot()
+    np.testing.assert_array_equal(a.friction, VISCOUS_FRICTION)
+    a.friction[0] = 99.0  # a perturbed plant has its own; the nominal value is not shared state
+    assert b.friction[0] == VISCOUS_FRICTION[0] == 8.0

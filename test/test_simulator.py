@@ -4,15 +4,39 @@ import numpy as np
 import pytest
 
 from fault_monitor.labels import get_label
-from sim_joint.faults import HEALTHY_JOINT, nominal_fault
-from sim_joint.simulator import SUBSTEPS, ArmSimulator, NoiseConfig, ScheduledFault, SimConfig, Streams
+from sim_joint.faults import HEALTHY_JOINT, FaultState, nominal_fault
+from sim_joint.integrator import INTEGRATORS
+from sim_joint.simulator import ArmSimulator, NoiseConfig, ScheduledFault, SimConfig, Streams
 from sim_joint.trajectory import SineTrajectory
 
 WRIST1 = 3
 
 
-def test_integration_step_is_a_tenth_of_a_millisecond():
-    assert SUBSTEPS == 10  # ten Euler steps per 1 ms sample
+def test_default_integrator_is_one_rk4_step_per_sample_and_the_reference_is_kept():
+    assert SimConfig().integrator == "rk4_1ms" and INTEGRATORS["rk4_1ms"] == ("rk4", 1)
+    assert INTEGRATORS["euler_0.1ms"] == ("euler", 10)  # ten 0.1 ms Euler steps: the reference
+    with pytest.raises(ValueError, match="unknown integrator 'rk2'"):
+        SimConfig(integrator="rk2")
+
+
+def test_streams_obey_the_fault_equations_the_fault_tests_check():
+    """q_sensor and tau_meas are FaultState.sensor_output / actuator_output of the streams
+    (noise off, so the equations alone are left)."""
+    onset = 0.2
+    sensor, actuator = nominal_fault("F5", 100.0), nominal_fault("F9", 30.0)
+    cfg = SimConfig(noise=NoiseConfig(scale=0.0), seed=0)
+    sim = ArmSimulator(cfg, schedule=[ScheduledFault(onset, 1, sensor), ScheduledFault(onset, WRIST1, actuator)])
+    s = sim.run(600)
+    state = FaultState(6)
+    state.set(1, sensor)
+    state.set(WRIST1, actuator)
+    after = slice(int(onset * 1000), None)
+    zeros = np.zeros(6)
+    expected_y = np.array([state.sensor_output(q, zeros, cfg.noise.resolution) for q in s["q_true"][after]])
+    np.testing.assert_array_equal(s["q_sensor"][after], expected_y)
+    expected_tau = np.array([state.actuator_output(t.copy(), sim.robot.torque_limit) for t in s["tau_cmd"][after]])
+    np.testing.assert_array_equal(s["tau_meas"][after], expected_tau)
+    assert np.abs(s["q_sensor"][after, 1] - s["q_true"][after, 1]).max() > 0.01  # the fault is really there
 
 
 def test_same_seed_same_streams_other_seed_other_noise():

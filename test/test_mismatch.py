@@ -1,0 +1,100 @@
+"""Plant-versus-model mismatch: the plant differs, the controller keeps the nominal model."""
+
+import numpy as np
+import pytest
+
+from sim_joint.faults import nominal_fault
+from sim_joint.mismatch import MAX_MISMATCH, ModelMismatch, link_lengths, plant_robot
+from sim_joint.robot import MAX_PAYLOAD_KG, NUM_JOINTS, load_robot
+from sim_joint.simulator import STREAMS, ArmSimulator, ScheduledFault, SimConfig
+
+
+def _link_parameters(robot):
+    inertias = [robot.model.inertias[j + 1] for j in range(NUM_JOINTS)]
+    return {"mass": np.array([i.mass for i in inertias]), "com": np.array([i.lever for i in inertias]),
+            "inertia": np.array([i.inertia for i in inertias]), "armature": np.array(robot.model.armature),
+            "friction": robot.friction.copy()}
+
+
+def test_zero_mismatch_is_the_nominal_arm_bit_for_bit():
+    nominal = ArmSimulator(SimConfig(seed=3, payload_kg=1.2))
+    zero = ArmSimulator(SimConfig(seed=3, payload_kg=1.2, mismatch=ModelMismatch(0.0, seed=99)))
+    assert zero.robot is zero.robot_for_control  # one model: the plant is the controller's
+    a, b = nominal.run(1500), zero.run(1500)
+    for name in (*STREAMS, "label"):
+        np.testing.assert_array_equal(a[name], b[name])
+
+
+def test_mismatch_perturbs_the_plant_and_leaves_the_controller_nominal():
+    sim = ArmSimulator(SimConfig(seed=3, payload_kg=1.2, mismatch=ModelMismatch(0.1, seed=5)))
+    nominal = _link_parameters(load_robot(1.2))
+    control, plant = _link_parameters(sim.robot_for_control), _link_parameters(sim.robot)
+    for key in nominal:
+        np.testing.assert_array_equal(control[key], nominal[key])
+        assert not np.allclose(plant[key], nominal[key]), key
+    assert sim.robot_for_control.payload_kg == 1.2 and sim.robot.payload_kg != 1.2
+    streams = sim.run(1500)
+    reference = ArmSimulator(SimConfig(seed=3, payload_kg=1.2)).run(1500)
+    assert not np.array_equal(streams["tau_meas"], reference["tau_meas"])
+
+
+def test_each_quantity_moves_within_its_documented_range():
+    m = 0.2
+    bare = _link_parameters(load_robot(0.0))
+    for seed in range(5):
+        mismatch = ModelMismatch(m, seed)
+        plant = plant_robot(mismatch, 0.0)
+        got = _link_parameters(plant)
+        # wrist3_Link's mass and centre of mass also carry the payload: none here (estimate 0)
+        for key in ("mass", "armature", "friction"):
+            ratio = got[key] / bare[key]
+            assert np.all(np.abs(ratio - 1.0) <= m + 1e-12), (key, ratio)
+        ratio = got["inertia"] / np.where(bare["inertia"] == 0, 1.0, bare["inertia"])
+        assert np.all(np.abs(ratio[bare["inertia"] != 0] - 1.0) <= m + 1e-12)
+        shift = np.abs(got["com"] - bare["com"])
+        assert np.all(shift <= m * link_lengths(plant.model)[:, None] + 1e-12)
+        assert np.all(np.linalg.eigvalsh(got["inertia"]) > 0)  # still a physical inertia
+
+
+def test_true_payload_scales_the_estimate_and_stays_within_the_rating():
+    u = float(ModelMismatch(0.3, seed=1).draws()["payload"][0])
+    assert ModelMismatch(0.3, seed=1).plant_payload(2.0) == pytest.approx(2.0 * (1 + 0.3 * u))
+    for seed in range(20):
+        assert 0.0 <= ModelMismatch(0.5, seed).plant_payload(MAX_PAYLOAD_KG) <= MAX_PAYLOAD_KG
+        assert ModelMismatch(0.5, seed).plant_payload(0.0) == 0.0
+    assert ModelMismatch(0.0, seed=1).plant_payload(2.0) == 2.0
+
+
+def test_the_perturbation_is_deterministic_per_seed():
+    one, again, other = (_link_parameters(plant_robot(ModelMismatch(0.1, seed), 1.0)) for seed in (7, 7, 8))
+    for key in one:
+        np.testing.assert_array_equal(one[key], again[key])
+    assert not np.allclose(one["mass"], other["mass"])
+    cfg = SimConfig(seed=2, payload_kg=1.0, mismatch=ModelMismatch(0.1, seed=7))
+    np.testing.assert_array_equal(ArmSimulator(cfg).run(500)["q_true"], ArmSimulator(cfg).run(500)["q_true"])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_healthy_arm_with_10_percent_mismatch_still_tracks_its_reference(seed):
+    cfg = SimConfig(seed=seed, payload_kg=2.0, mismatch=ModelMismatch(0.1, seed=seed))
+    s = ArmSimulator(cfg).run(6000)
+    error = np.abs(s["q_sensor"] - s["q_ref"])
+    # The controller's model is wrong by up to 10 %: the tracking error grows from the nominal
+    # arm's 5e-5 rad to about 2e-3 rad, and stays there (no instability).
+    assert error[1000:].max() < 5e-3
+    assert error[5000:].max() < 1.5 * error[1000:2000].max() + 1e-4
+    assert (np.abs(s["tau_cmd"][1000:]) < 0.9 * load_robot().torque_limit).all()  # never saturated
+
+
+def test_a_fault_still_acts_on_a_mismatched_plant():
+    cfg = SimConfig(seed=1, mismatch=ModelMismatch(0.1, seed=1))
+    fault = nominal_fault("F6", 30.0)
+    s = ArmSimulator(cfg, schedule=[ScheduledFault(0.5, 3, fault)]).run(2000)
+    assert (s["tau_meas"] - s["tau_cmd"])[1000:, 3].mean() == pytest.approx(fault.actuator_offset, abs=0.01)
+
+
+@pytest.mark.parametrize("magnitude, seed", [(-0.1, 0), (MAX_MISMATCH + 0.01, 0), (float("nan"), 0), (0.1, -1),
+                                             (0.1, 1.5)])
+def test_invalid_mismatch_is_refused(magnitude, seed):
+    with pytest.raises(ValueError, match="model mismatch"):
+        ModelMismatch(magnitude, seed)
