@@ -63,12 +63,13 @@ class DCNN(nn.Module):
         self.std.copy_(torch.as_tensor(std, dtype=torch.float32))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, C, N1) raw fused windows -> logits (B, 10)."""
+        """x (B, C, N1) raw fused windows -> logits (B, outputs)."""
         x = (x - self.mean[None, :, None]) / self.std[None, :, None]
         if self.compress:
             # asinh(x) = sign(x) log(|x| + sqrt(x^2 + 1)): 4x faster than torch.asinh on CPU,
-            # equal to 1e-6 over the normalised range (|x| < 1e7).
-            x = torch.log(x.abs() + torch.sqrt(x * x + 1.0)).copysign(x)
+            # equal to 1e-6 over the normalised range (|x| < 1e7). A product with sign(x), not
+            # copysign: the same values, and the ONNX exporter has no copysign.
+            x = torch.log(x.abs() + torch.sqrt(x * x + 1.0)) * torch.sign(x)
         return self.head(self.features(x))
 
     def block_shapes(self, batch: int = 1) -> list[tuple[int, ...]]:

@@ -1,0 +1,244 @@
+"""A leaner, equal-valued form of the DCNN for fast inference (ONNX Runtime and torch alike).
+
+The DCNN (classifiers/dcnn.py) computes head(features(asinh((x - mean) / std))). Three
+rewrites of that network cut the time most (bench/bench_inference.py measures each form):
+- the input transform runs in numpy: one vectorised arcsinh pass in place of the eight
+  elementwise kernels the exported formula costs ONNX Runtime (its Log and Sign are slow),
+  writing the zero-padded input straight into the layout the first convolution wants;
+- the first, strided convolution (kernel K, stride S) becomes a stride-1 convolution of
+  kernel ceil(K / S) over S times more channels (space-to-depth: channel c*S + s holds
+  samples s, s + S, ...), which avoids the im2col of a strided kernel;
+- every BatchNorm is folded into the convolution before it; for ONNX Runtime the
+  convolutions run as 2-D ones over a height of 1 (`planar`), for which it has blocked
+  (NCHWc) kernels.
+The head (everything after `features`) is kept as it is, so the number and layout of the
+outputs are whatever the module says. A module this does not recognise raises NotLowerable
+with the reason, and the caller exports the module unchanged.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from fault_monitor.classifiers.dcnn import DCNN
+
+LOWERING_VERSION = "1"   # part of the cache key: bump when the lean form changes
+
+
+class NotLowerable(ValueError):
+    """The module's structure is not the one this lowering knows; the reason says where."""
+
+
+@dataclass(frozen=True)
+class FrontEnd:
+    """(x - mean) / std, asinh, zero padding and space-to-depth of a (B, C, N) batch, in numpy.
+
+    The raw samples are first scattered into the folded layout (B, C, S, Z), where
+    [b, c, s, t] holds padded sample t*S + s, then normalised and compressed in place: scale
+    and shift are stored in that layout, zero at the padding, so the padding stays zero
+    (asinh(0) = 0) and every pass over the data is contiguous."""
+
+    scale: np.ndarray                                   # (1, C, S, Z) float32: 1 / std, 0 in the padding
+    shift: np.ndarray                                   # (1, C, S, Z) float32: -mean / std, 0 in the padding
+    compress: bool
+    copies: tuple[tuple[int, int, int, int], ...]       # (s, first t, first sample, count) per phase s
+
+    @classmethod
+    def build(cls, mean: np.ndarray, std: np.ndarray, compress: bool, window: int, pad_left: int, stride: int,
+              blocks: int) -> "FrontEnd":
+        copies = []
+        for s in range(stride):
+            first = max(0, -((s - pad_left) // stride))     # first t whose sample t*S + s - pad_left >= 0
+            sample = first * stride + s - pad_left
+            count = max(0, min(blocks - first, (window - 1 - sample) // stride + 1))
+            copies.append((s, first, sample, count))
+        front = cls(np.zeros((1, len(std), stride, blocks), np.float32), np.zeros((1, len(std), stride, blocks),
+                    np.float32), compress, tuple(copies))
+        front.scatter(np.broadcast_to((1.0 / std)[None, :, None], (1, len(std), window)), front.scale)
+        front.scatter(np.broadcast_to((-mean / std)[None, :, None], (1, len(std), window)), front.shift)
+        return front
+
+    def scatter(self, x: np.ndarray, out: np.ndarray) -> None:
+        step = out.shape[2]
+        for s, first, sample, count in self.copies:
+            if count:
+                out[:, :, s, first: first + count] = x[:, :, sample: sample + (count - 1) * step + 1: step]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """(B, C, N) -> (B, C*S, Z) float32, contiguous."""
+        _, channels, stride, blocks = self.scale.shape
+        folded = np.zeros((x.shape[0], channels, stride, blocks), dtype=np.float32)
+        self.scatter(x, folded)
+        folded *= self.scale
+        folded += self.shift
+        if self.compress:
+            np.arcsinh(folded, out=folded)
+        return folded.reshape(x.shape[0], channels * stride, blocks)
+
+
+class LeanNetwork(nn.Module):
+    """The DCNN after its input transform: BatchNorm folded into the convolutions, then the module's own head.
+
+    planar: the same layers as 2-D ones over a height of 1, what ONNX Runtime runs fastest; torch
+    runs the 1-D ones faster (its 2-D max pool over a height of 1 is several times slower)."""
+
+    def __init__(self, features: nn.Sequential, head: nn.Module, planar: bool = False) -> None:
+        super().__init__()
+        self.features = features
+        self.head = head
+        self.planar = planar
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        """z (B, C*S, Z) from FrontEnd -> the module's logits."""
+        if self.planar:
+            return self.head(self.features(z.unsqueeze(2)).squeeze(2))
+        return self.head(self.features(z))
+
+    def as_planar(self) -> "LeanNetwork":
+        layers = [_planar(layer) for layer in self.features]
+        return LeanNetwork(nn.Sequential(*layers), self.head, planar=True).eval().requires_grad_(False)
+
+
+def _planar(layer: nn.Module) -> nn.Module:
+    if isinstance(layer, nn.Conv1d):
+        conv = nn.Conv2d(layer.in_channels, layer.out_channels, (1, layer.kernel_size[0]),
+                         stride=(1, layer.stride[0]), padding=(0, layer.padding[0]))
+        conv.weight.data = layer.weight.detach()[:, :, None, :].clone()
+        conv.bias.data = layer.bias.detach().clone()
+        return conv
+    if isinstance(layer, nn.MaxPool1d):
+        k, s, p = (v[0] if isinstance(v, tuple) else v for v in (layer.kernel_size, layer.stride, layer.padding))
+        return nn.MaxPool2d((1, k), (1, s), (0, p), ceil_mode=layer.ceil_mode)
+    return layer
+
+
+@dataclass
+class Lowered:
+    front: FrontEnd
+    network: LeanNetwork     # 1-D, for torch
+    planar: LeanNetwork      # 2-D, for export
+    summary: str
+
+
+def _folded(conv: nn.Conv1d, bn: nn.BatchNorm1d | None) -> tuple[torch.Tensor, torch.Tensor]:
+    weight = conv.weight.detach().double()
+    bias = conv.bias.detach().double() if conv.bias is not None else torch.zeros(conv.out_channels, dtype=torch.float64)
+    if bn is not None:
+        if not bn.track_running_stats or bn.running_mean is None:
+            raise NotLowerable("a BatchNorm without running statistics")
+        gain = (bn.weight.detach().double() if bn.affine else 1.0) / torch.sqrt(bn.running_var.double() + bn.eps)
+        beta = bn.bias.detach().double() if bn.affine else 0.0
+        weight = weight * gain[:, None, None]
+        bias = (bias - bn.running_mean.double()) * gain + beta
+    return weight, bias
+
+
+def _check_conv(conv: nn.Conv1d) -> None:
+    if conv.groups != 1 or conv.dilation != (1,) or conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+        raise NotLowerable(f"a convolution with groups/dilation/padding mode this lowering does not fold: {conv}")
+
+
+def _conv1d(weight: torch.Tensor, bias: torch.Tensor, padding: int, stride: int = 1) -> nn.Conv1d:
+    out_channels, in_channels, kernel = weight.shape
+    conv = nn.Conv1d(in_channels, out_channels, kernel, stride=stride, padding=padding)
+    conv.weight.data = weight.float().contiguous()
+    conv.bias.data = bias.float()
+    return conv
+
+
+def _first_conv(conv: nn.Conv1d, bn: nn.BatchNorm1d | None, window: int,
+                fold_stride: bool) -> tuple[nn.Conv1d, int, int]:
+    """The first convolution on the front end's padded input: (conv, samples S folded per position, positions Z).
+
+    fold_stride: space-to-depth (S = the stride); else the strided convolution as it is (S = 1)."""
+    _check_conv(conv)
+    weight, bias = _folded(conv, bn)
+    (kernel,), (stride,), (padding,) = conv.kernel_size, conv.stride, conv.padding
+    if not fold_stride:
+        return _conv1d(weight, bias, 0, stride), 1, window + 2 * padding
+    taps = math.ceil(kernel / stride)                       # kernel padded with zero taps to taps * S
+    length = (window + 2 * padding - kernel) // stride + 1  # output positions, as torch computes them
+    blocks = length + taps - 1
+    weight = nn.functional.pad(weight, (0, taps * stride - kernel))
+    out_channels, in_channels, _ = weight.shape
+    # folded[o, c*S + s, j] = weight[o, c, j*S + s]
+    folded = weight.view(out_channels, in_channels, taps, stride).permute(0, 1, 3, 2)
+    return _conv1d(folded.reshape(out_channels, in_channels * stride, taps), bias, 0), stride, blocks
+
+
+def _pool(pool: nn.MaxPool1d) -> nn.MaxPool1d:
+    if pool.dilation not in (1, (1,)) or pool.return_indices:
+        raise NotLowerable(f"a max pool with dilation or indices: {pool}")
+    return nn.MaxPool1d(pool.kernel_size, pool.stride, pool.padding, ceil_mode=pool.ceil_mode)
+
+
+def _layers(features: nn.Module) -> list[nn.Module]:
+    """The feature extractor as a flat list of leaf layers (nested Sequentials unrolled)."""
+    if not isinstance(features, nn.Sequential):
+        raise NotLowerable(f"features is a {type(features).__name__}, not a Sequential")
+    flat: list[nn.Module] = []
+    for layer in features:
+        flat.extend(_layers(layer) if isinstance(layer, nn.Sequential) else [layer])
+    return flat
+
+
+def _lower_features(layers: list[nn.Module], window: int, fold_stride: bool) -> tuple[nn.Sequential, int, int, int]:
+    """Lean 1-D layers; also the first convolution's padding, stride and blocks for the front end."""
+    lean: list[nn.Module] = []
+    first: tuple[int, int, int] | None = None
+    i = 0
+    while i < len(layers):
+        layer = layers[i]
+        following = layers[i + 1] if i + 1 < len(layers) else None
+        bn = following if isinstance(following, nn.BatchNorm1d) else None
+        if isinstance(layer, nn.Conv1d):
+            if first is None:
+                conv, stride, blocks = _first_conv(layer, bn, window, fold_stride)
+                first = (layer.padding[0], stride, blocks)
+                lean.append(conv)
+            else:
+                _check_conv(layer)
+                if layer.stride != (1,):
+                    raise NotLowerable(f"a strided convolution after the first: {layer}")
+                lean.append(_conv1d(*_folded(layer, bn), layer.padding[0]))
+            i += 2 if bn is not None else 1
+            continue
+        if first is None:
+            raise NotLowerable(f"{type(layer).__name__} before the first convolution")
+        if isinstance(layer, nn.ReLU):
+            lean.append(nn.ReLU())
+        elif isinstance(layer, nn.MaxPool1d):
+            lean.append(_pool(layer))
+        elif not isinstance(layer, (nn.Dropout, nn.Identity)):
+            raise NotLowerable(f"a {type(layer).__name__} layer in features")
+        i += 1
+    if first is None:
+        raise NotLowerable("no convolution in features")
+    return nn.Sequential(*lean), *first
+
+
+def lower(module: nn.Module, input_shape: tuple[int, int], fold_stride: bool = True) -> Lowered:
+    """The lean form of a DCNN in eval mode; NotLowerable says why a module has none.
+
+    fold_stride=False keeps the first convolution strided (the benchmark's comparison)."""
+    if not isinstance(module, DCNN):
+        raise NotLowerable(f"{type(module).__name__} is not a DCNN")
+    if module.training:
+        raise NotLowerable("the module is in training mode")
+    channels, window = input_shape
+    if (channels, window) != (module.in_channels, module.window):
+        raise NotLowerable(f"input shape {input_shape} differs from the DCNN's ({module.in_channels}, {module.window})")
+    features, padding, stride, blocks = _lower_features(_layers(module.features), window, fold_stride)
+    std = module.std.detach().double().numpy()
+    front = FrontEnd.build(module.mean.detach().double().numpy(), std, bool(module.compress), window, padding,
+                           stride, blocks)
+    network = LeanNetwork(features, copy.deepcopy(module.head)).eval().requires_grad_(False)
+    first = f"space-to-depth x{stride}" if fold_stride else "strided first convolution"
+    summary = f"numpy front end, {first}, BatchNorm folded"
+    return Lowered(front=front, network=network, planar=network.as_planar(), summary=summary)
