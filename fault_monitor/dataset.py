@@ -115,6 +115,11 @@ class Dataset:
         with np.load(self.root / record.file) as z:
             return {k: z[k] for k in z.files}
 
+    def load_labels(self, record: EpisodeRecord) -> np.ndarray:
+        """Only the (T, J) per-sample class ids of an episode."""
+        with np.load(self.root / record.file) as z:
+            return z["label"]
+
     def episodes(self) -> Iterator[tuple[EpisodeRecord, dict[str, np.ndarray]]]:
         for record in self.records:
             yield record, self.load(record)

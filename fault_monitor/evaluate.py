@@ -1,10 +1,17 @@
-"""`evaluate`: score a model on any generated dataset.
+"""`evaluate`: score a model on any generated dataset, with what the physics can see.
 
     evaluate --model models/dcnn.pt --data data/test_set --split all --out results/eval
 
-Prints overall and balanced accuracy and per-class precision/recall/F1; writes
-metrics.json, confusion.md (table) and confusion.png, plus per-joint recall of faults.
-Windows are cut exactly as in training (the model's N1 and fusion, the given hop).
+Windows are cut exactly as in training (the model's N1 and input, the given hop), each with
+its hidden modes (observability.py). Prints per-class precision/recall/F1 and the confusion
+matrix against the injected truth, per-joint recall, and for scripts these lines:
+
+    balanced <x> %                               every window, against the injected truth
+    observable balanced <x> %                    windows whose truth the physics can tell apart
+    set accuracy <x> %, mean set size <y>        fault windows: truth within {label} + ambiguous_with
+
+`--no-commands` scores the sensor-side diagnosis alone (every window without /joint_commands).
+Writes metrics.json, confusion.md (tables) and confusion.png with --out.
 """
 
 from __future__ import annotations
@@ -18,39 +25,57 @@ import numpy as np
 
 from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import HEALTHY
-from fault_monitor.metrics import confusion_table, per_class_table, plot_confusion, summarize
-from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model
-from fault_monitor.windows import SPLIT_CODES, WindowSet, build_windows
+from fault_monitor.metrics import (confusion_table, observability_summary, per_class_table, plot_confusion,
+                                   script_lines, summarize)
+from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model, probabilities
+from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 
 
 def predict(model: LoadedModel, windows: WindowSet, batch: int = 512, operating_point: bool = True) -> np.ndarray:
     out = np.empty(len(windows), dtype=np.int64)
+    prior = model.log_prior if operating_point else None
     for s in range(0, len(windows), batch):
         idx = np.arange(s, min(s + batch, len(windows)))
-        out[idx] = model.predict_proba(windows.batch(idx), operating_point).argmax(1)
+        out[idx] = probabilities(model.logits(windows.batch(idx)), prior).argmax(1)
     return out
 
 
-def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, operating_point: bool = True
-             ) -> tuple[dict, WindowSet, np.ndarray]:
+def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, operating_point: bool = True,
+             commands: bool = True) -> tuple[dict, WindowSet, np.ndarray]:
     dataset = Dataset(data)
-    windows = build_windows(dataset, model.window, hop, model.fusion, context=model.context)
+    windows = build_windows(dataset, model.window, hop, model.spec, observability=model.observability)
     if split != "all":
         windows = windows.of_split(split)
     if not len(windows):
         raise DatasetError(f"{data}: no windows in split {split!r}")
+    if not commands:
+        windows.commands[:] = False
+        assign_visibility(windows, model.observability)
     predicted = predict(model, windows, operating_point=operating_point)
-    summary = summarize(windows.label, predicted)
+    summary = summarize(windows.truth, predicted)
+    if model.spec.kind == "residual":
+        summary["observability"] = observability_summary(windows.truth, predicted, windows.hidden)
     summary["operating_point"] = model.meta.get("operating_point", {}).get("alpha") if operating_point else None
     names = dataset.header.get("joint_names", [])
-    faults = windows.label != HEALTHY.index
+    faults = windows.truth != HEALTHY.index
     summary["fault_recall_by_joint"] = {
-        (names[j] if j < len(names) else str(j)): round(float((predicted[sel] == windows.label[sel]).mean()), 6)
+        (names[j] if j < len(names) else str(j)): round(float((predicted[sel] == windows.truth[sel]).mean()), 6)
         for j in sorted(set(windows.joint.tolist())) if (sel := faults & (windows.joint == j)).any()}
     summary["dataset"] = {"path": str(data), "protocol": dataset.protocol, "seed": dataset.seed,
-                          "episodes": len(dataset), "split": split, "hop": hop}
+                          "episodes": len(dataset), "split": split, "hop": hop, "commands": commands}
     summary["model"] = {"path": str(model.path), "model_id": model.model_id}
     return summary, windows, predicted
+
+
+def report_text(summary: dict) -> str:
+    parts = [per_class_table(summary), "", confusion_table(summary), "",
+             "fault recall by joint: " + json.dumps(summary["fault_recall_by_joint"])]
+    observable = summary.get("observability")
+    if observable:
+        recall = observable["observable_per_class_recall"]
+        parts += ["", "observable recall per class: " + ", ".join(
+            f"{c} {'–' if r is None else f'{100 * r:.1f}'}" for c, r in recall.items())]
+    return "\n".join(parts + [""] + script_lines(summary, observable))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,21 +87,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hop", type=int, default=64)
     parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json, confusion.{md,png}")
     parser.add_argument("--raw", action="store_true", help="the network's own softmax, without the operating point")
+    parser.add_argument("--no-commands", action="store_true",
+                        help="score the sensor-side diagnosis: every window without /joint_commands")
     args = parser.parse_args(argv)
+    if args.hop < 1:
+        parser.error("--hop must be >= 1")
     try:
         model = load_model(args.model)
-        summary, _, _ = evaluate(model, args.data, args.split, args.hop, operating_point=not args.raw)
+        summary, _, _ = evaluate(model, args.data, args.split, args.hop, operating_point=not args.raw,
+                                 commands=not args.no_commands)
     except (ModelLoadError, DatasetError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2
-    print(per_class_table(summary))
-    print()
-    print(confusion_table(summary))
-    print("\nfault recall by joint:", json.dumps(summary["fault_recall_by_joint"]))
+    text = report_text(summary)
+    print(text)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (args.out / "confusion.md").write_text(per_class_table(summary) + "\n\n" + confusion_table(summary) + "\n")
+        (args.out / "confusion.md").write_text(text + "\n")
         plot_confusion(summary, args.out / "confusion.png",
                        f"{model.model_id} on {args.data.name} ({summary['dataset']['protocol']}, {args.split})")
         print(f"wrote {args.out}/metrics.json, confusion.md, confusion.png")

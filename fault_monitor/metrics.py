@@ -106,3 +106,41 @@ def plot_curves(epochs: list[dict], path: str | Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def observability_summary(truth: np.ndarray, predicted: np.ndarray, hidden: np.ndarray) -> dict:
+    """Scores that know what the physics can see (observability.py), next to the plain ones.
+
+    observable balanced: balanced accuracy over windows whose truth is healthy or has no
+    indistinguishable twin in its window; set accuracy: over windows whose truth is a fault,
+    the share whose truth lies in the predicted label's ambiguity set, and that set's mean size.
+    """
+    from fault_monitor.observability import set_masks
+
+    truth = np.asarray(truth)
+    predicted = np.asarray(predicted)
+    truth_sets = set_masks(truth, hidden)
+    observable = (truth == NUM_CLASSES - 1) | (truth_sets.sum(axis=1) == 1)
+    predicted_sets = set_masks(predicted, hidden)
+    fault = truth != NUM_CLASSES - 1
+    covered = predicted_sets[np.arange(truth.size), truth]
+    seen = summarize(truth[observable], predicted[observable])
+    return {
+        "observable_windows": int(observable.sum()),
+        "observable_balanced_accuracy": seen["balanced_accuracy"],
+        "observable_per_class_recall": {c: m["recall"] for c, m in seen["per_class"].items()},
+        "set_accuracy": _f(covered[fault].mean()) if fault.any() else None,
+        "mean_set_size": _f(predicted_sets[fault].sum(axis=1).mean()) if fault.any() else None,
+        "hidden_share_of_fault_windows": _f((~observable[fault]).mean()) if fault.any() else None,
+    }
+
+
+def script_lines(summary: dict, observable: dict | None) -> list[str]:
+    """The lines `evaluate` prints for scripts (one figure each, fixed wording)."""
+    lines = [f"balanced {_pct(summary['balanced_accuracy'])} %"]
+    if observable is not None:
+        lines.append(f"observable balanced {_pct(observable['observable_balanced_accuracy'])} %")
+        size = observable["mean_set_size"]
+        lines.append(f"set accuracy {_pct(observable['set_accuracy'])} %, mean set size "
+                     f"{'–' if size is None else f'{size:.3f}'}")
+    return lines

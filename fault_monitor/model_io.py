@@ -1,17 +1,20 @@
 """Saving and loading classifier models: models/dcnn.pt (a state_dict) + models/dcnn.json.
 
-The .pt file holds tensors only and is read with torch.load(weights_only=True); the
-.json file says what the weights mean (architecture, label set, window N1, fusion,
-normalisation, protocol, dataset, metrics, code version) and carries the .pt file's
-SHA-256. Loading refuses, with a ModelLoadError naming the file and the problem: a
-missing file, a truncated or corrupted file, metadata that does not match (label set,
-N1, fusion, hash, tensor shapes), and a file carrying pickled code.
+The .pt file holds tensors only and is read with torch.load(weights_only=True), and only
+after its SHA-256 matches the one its .json records; the .json says what the weights mean
+(architecture, label set, window N1, input, observability, normalisation, operating point,
+data, metrics, code version). Every field the monitor relies on is checked before anything
+is allocated or unpickled: `ModelLoadError` names the file and the problem (a missing or
+damaged file, a window that is not a multiple of 256 or absurdly large, channel counts that
+do not fit the input, a class prior of the wrong length or with zeros, joint names that are
+not a list of names, a file carrying pickled code).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import pickle
 import zipfile
 from dataclasses import dataclass
@@ -21,14 +24,17 @@ import numpy as np
 import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
-from fault_monitor.fusion import Fusion
 from fault_monitor.labels import NUM_CLASSES, label_set_signature
-from fault_monitor.model_input import input_channels
+from fault_monitor.model_input import InputSpec, spec_from_metadata
+from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.resources import share_path
 
 FORMAT = "fault_monitor.model/1"
 DEFAULT_MODEL = "models/dcnn.pt"
 ARCHITECTURES = {"DCNN": DCNN}
+MAX_WINDOW = 16384          # 16 s at 1 kHz: beyond this a window is a mistake, not a choice
+MAX_CHANNELS = 1024
+MAX_JOINTS = 64
 
 
 class ModelLoadError(RuntimeError):
@@ -49,35 +55,34 @@ def sha256_of(path: Path) -> str:
 
 @dataclass
 class LoadedModel:
-    """A classifier ready for inference: module in eval mode plus its metadata."""
+    """A classifier ready for inference: module in eval mode plus its checked metadata."""
 
     module: torch.nn.Module
     meta: dict
     path: Path
+    spec: InputSpec
+    observability: ObservabilityConfig
+    log_prior: np.ndarray | None        # alpha * log(class prior): the operating point (None: raw network)
 
     @property
     def window(self) -> int:
         return int(self.meta["window"])
 
     @property
-    def fusion(self) -> Fusion:
-        return Fusion.from_dict(self.meta["fusion"])
-
-    @property
     def context(self) -> bool:
-        return bool(self.meta.get("context", False))
+        return self.spec.context
 
     @property
     def model_id(self) -> str:
         return str(self.meta["model_id"])
 
     @property
-    def log_prior(self) -> np.ndarray | None:
-        """alpha * log(class prior): the operating point chosen at training (see train.py)."""
-        prior = self.meta.get("operating_point")
-        if not prior:
-            return None
-        return float(prior["alpha"]) * np.log(np.asarray(prior["class_prior"], dtype=np.float64))
+    def joint_names(self) -> list[str]:
+        return list(self.meta.get("joint_names") or [])
+
+    def logits(self, x: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return self.module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
 
     def predict_proba(self, x: np.ndarray, operating_point: bool = True) -> np.ndarray:
         """(B, C, N1) classifier input -> (B, 10) class probabilities.
@@ -85,12 +90,14 @@ class LoadedModel:
         The network is trained on class-balanced epochs, so its softmax assumes equal class
         frequencies; at the operating point the probabilities are re-weighted by the class
         prior of real operation to the power alpha (alpha = 0: the raw network)."""
-        with torch.inference_mode():
-            logits = self.module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
-        log_prior = self.log_prior if operating_point else None
-        if log_prior is not None:
-            logits = logits + torch.from_numpy(log_prior.astype(np.float32))
-        return torch.softmax(logits, dim=1).numpy()
+        return probabilities(self.logits(x), self.log_prior if operating_point else None)
+
+
+def probabilities(logits: np.ndarray, log_prior: np.ndarray | None) -> np.ndarray:
+    z = logits.astype(np.float64) + (log_prior if log_prior is not None else 0.0)
+    z -= z.max(axis=1, keepdims=True)
+    e = np.exp(z)
+    return (e / e.sum(axis=1, keepdims=True)).astype(np.float32)
 
 
 def save_model(module: torch.nn.Module, path: str | Path, meta: dict) -> dict:
@@ -111,40 +118,78 @@ def _read_metadata(path: Path) -> dict:
         raise ModelLoadError(f"{meta_path}: metadata file not found (it must sit beside {path.name})")
     try:
         meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
         raise ModelLoadError(f"{meta_path}: corrupt metadata ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ModelLoadError(f"{meta_path}: not a fault_monitor model description (format {FORMAT!r} expected)")
-    for key in ("architecture", "window", "channels", "fusion", "sha256", "model_id"):
+    for key in ("architecture", "window", "channels", "sha256", "model_id"):
         if key not in meta:
             raise ModelLoadError(f"{meta_path}: metadata lacks {key!r}")
     return meta
 
 
-def load_model(path: str | Path | None = None, expect_window: int | None = None,
-               expect_fusion: Fusion | None = None) -> LoadedModel:
-    """Load and verify a model; raise ModelLoadError with a precise reason otherwise."""
-    path = Path(path) if path is not None else default_model_path()
-    if not path.is_file():
-        raise ModelLoadError(f"{path}: model file not found")
-    meta = _read_metadata(path)
-    meta_path = metadata_path(path)
+def _integer(meta: dict, key: str, low: int, high: int, where: Path) -> int:
+    value = meta.get(key)
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ModelLoadError(f"{where}: {key} = {value!r}, expected an integer in [{low}, {high}]")
+    return value
+
+
+def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, ObservabilityConfig, np.ndarray | None]:
+    """Every field inference relies on; returns the input, observability and log prior."""
     if meta.get("labels") != label_set_signature():
         raise ModelLoadError(f"{meta_path}: trained on another label set {meta.get('labels')}; "
                              f"this build uses {label_set_signature()}")
-    if expect_window is not None and int(meta["window"]) != expect_window:
-        raise ModelLoadError(f"{meta_path}: window N1 = {meta['window']}, expected {expect_window}")
+    if meta["architecture"] not in ARCHITECTURES:
+        raise ModelLoadError(f"{meta_path}: unknown architecture {meta['architecture']!r}")
+    window = _integer(meta, "window", 256, MAX_WINDOW, meta_path)
+    if window % 256:
+        raise ModelLoadError(f"{meta_path}: window N1 = {window} is not a multiple of 256")
+    channels = _integer(meta, "channels", 1, MAX_CHANNELS, meta_path)
+    names = meta.get("joint_names", [])
+    if (not isinstance(names, list) or len(names) > MAX_JOINTS
+            or not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names)):
+        raise ModelLoadError(f"{meta_path}: joint_names must be a list of distinct non-empty names, got {names!r}"[:300])
     try:
-        fusion = Fusion.from_dict(meta["fusion"])
+        spec = spec_from_metadata(meta)
+        observability = ObservabilityConfig.from_dict(meta["observability"]) if meta.get("observability") \
+            else ObservabilityConfig()
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelLoadError(f"{meta_path}: invalid fusion entry ({exc})") from None
-    if expect_fusion is not None and fusion != expect_fusion:
-        raise ModelLoadError(f"{meta_path}: fusion {fusion} differs from the expected {expect_fusion}")
-    joints = len(meta.get("joint_names") or fusion.a)
-    expected_channels = input_channels(fusion.channels, joints, bool(meta.get("context", False)))
-    if expected_channels != int(meta["channels"]):
-        raise ModelLoadError(f"{meta_path}: {meta['channels']} input channels, but fusion mode {fusion.mode!r} with "
-                             f"context={bool(meta.get('context', False))} over {joints} joints needs {expected_channels}")
+        raise ModelLoadError(f"{meta_path}: invalid input description ({exc!r})"[:300]) from None
+    if names and spec.joints != len(names):
+        raise ModelLoadError(f"{meta_path}: the input covers {spec.joints} joints, joint_names lists {len(names)}")
+    if spec.channels != channels:
+        raise ModelLoadError(f"{meta_path}: {channels} input channels, but the input {spec.kind!r} "
+                             f"(context={spec.context}) over {spec.joints} joints needs {spec.channels}")
+    if spec.kind == "residual" and len(spec.residual.noise) != spec.joints:
+        raise ModelLoadError(f"{meta_path}: residual noise has {len(spec.residual.noise)} values for "
+                             f"{spec.joints} joints")
+    return spec, observability, _log_prior(meta.get("operating_point"), meta_path)
+
+
+def _log_prior(point: object, where: Path) -> np.ndarray | None:
+    if not point:
+        return None
+    try:
+        prior = np.asarray(point["class_prior"], dtype=np.float64)  # type: ignore[index]
+        alpha = float(point["alpha"])  # type: ignore[index]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelLoadError(f"{where}: invalid operating_point ({exc!r})") from None
+    if prior.shape != (NUM_CLASSES,) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
+        raise ModelLoadError(f"{where}: operating_point.class_prior needs {NUM_CLASSES} finite values > 0, "
+                             f"got {prior.tolist()}"[:300])
+    if not (math.isfinite(alpha) and 0.0 <= alpha <= 4.0):
+        raise ModelLoadError(f"{where}: operating_point.alpha = {alpha} outside [0, 4]")
+    return alpha * np.log(prior / prior.sum())
+
+
+def _read_state(path: Path, meta: dict) -> dict:
+    digest = meta.get("sha256")
+    if not isinstance(digest, str) or len(digest) != 64:
+        raise ModelLoadError(f"{metadata_path(path)}: sha256 must be 64 hex digits")
+    if sha256_of(path) != digest:  # before anything is unpickled
+        raise ModelLoadError(f"{path}: contents do not match {metadata_path(path).name} (SHA-256 differs): "
+                             "the weights were replaced or damaged")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -154,19 +199,30 @@ def load_model(path: str | Path | None = None, expect_window: int | None = None,
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ModelLoadError(f"{path}: truncated or corrupted model file ({first})") from None
-    if sha256_of(path) != meta["sha256"]:
-        raise ModelLoadError(f"{path}: contents do not match {meta_path.name} (SHA-256 differs): "
-                             "the weights were replaced or damaged")
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ModelLoadError(f"{path}: not a state_dict of tensors")
-    builder = ARCHITECTURES.get(meta["architecture"])
-    if builder is None:
-        raise ModelLoadError(f"{meta_path}: unknown architecture {meta['architecture']!r}")
-    module = builder(int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
+    return state
+
+
+def load_model(path: str | Path | None = None, expect_window: int | None = None) -> LoadedModel:
+    """Load and verify a model; raise ModelLoadError with a precise reason otherwise."""
+    path = Path(path) if path is not None else default_model_path()
+    if not path.is_file():
+        raise ModelLoadError(f"{path}: model file not found")
+    meta = _read_metadata(path)
+    meta_path = metadata_path(path)
+    spec, observability, log_prior = check_metadata(meta, meta_path)
+    if expect_window is not None and int(meta["window"]) != expect_window:
+        raise ModelLoadError(f"{meta_path}: window N1 = {meta['window']}, expected {expect_window}")
+    state = _read_state(path, meta)
+    module = ARCHITECTURES[meta["architecture"]](int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
     try:
         module.load_state_dict(state)
     except RuntimeError as exc:
         raise ModelLoadError(f"{path}: weights do not fit a {meta['architecture']} with N1 = {meta['window']} "
                              f"and {meta['channels']} channel(s) ({str(exc).splitlines()[0]})") from None
+    if not all(torch.isfinite(t).all() for t in state.values() if t.is_floating_point()):
+        raise ModelLoadError(f"{path}: weights contain NaN or infinite values")
     module.eval()
-    return LoadedModel(module=module, meta=meta, path=path)
+    return LoadedModel(module=module, meta=meta, path=path, spec=spec, observability=observability,
+                       log_prior=log_prior)

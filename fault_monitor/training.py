@@ -157,7 +157,6 @@ def normalisation(train: WindowSet, sample: int = 4000, seed: int = 0, robust: b
     else:
         centre, scale = x.mean(axis=1), x.std(axis=1)
     scale = np.maximum(scale, 1e-9)
-    if train.context:  # the one-hot target channels pass through unchanged
-        joints = train.signals.shape[1]
-        centre[-joints:], scale[-joints:] = 0.0, 1.0
+    indicators = train.spec.indicator_channels  # one-hot and flag channels pass through unchanged
+    centre[indicators], scale[indicators] = 0.0, 1.0
     return centre.astype(np.float32), scale.astype(np.float32)

@@ -9,21 +9,21 @@ import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.fusion import Fusion
-from fault_monitor.model_input import input_channels
+from fault_monitor.model_input import InputSpec
 from fault_monitor.model_io import default_model_path, save_model
+from fault_monitor.observability import ObservabilityConfig
 from sim_joint.robot import JOINT_NAMES
 
 
-def write_untrained_model(path: Path, window: int = 256, mode: str = "two_channel", context: bool = False,
+def write_untrained_model(path: Path, window: int = 256, kind: str = "residual", context: bool = True,
                           seed: int = 0) -> Path:
-    """A randomly initialised DCNN saved exactly like a trained one."""
+    """A randomly initialised DCNN saved exactly like a trained one (kind: residual, fused, two_channel)."""
     torch.manual_seed(seed)
-    fusion = Fusion(mode=mode)
-    channels = input_channels(fusion.channels, len(JOINT_NAMES), context)
-    model = DCNN(window, channels)
-    save_model(model, path, {"architecture": "DCNN", "window": window, "channels": channels, "context": context,
-                             "fusion": fusion.to_dict(), "joint_names": list(JOINT_NAMES), "protocol": "none",
-                             "metrics": {}})
+    spec = InputSpec(kind=kind, context=context, fusion=Fusion(mode=kind if kind != "residual" else "two_channel"))
+    model = DCNN(window, spec.channels)
+    save_model(model, path, {"architecture": "DCNN", "window": window, "channels": spec.channels,
+                             "input": spec.to_dict(), "joint_names": list(JOINT_NAMES), "protocol": "none",
+                             "observability": ObservabilityConfig().to_dict(), "metrics": {}})
     return path
 
 

@@ -63,13 +63,14 @@ class Harness:
         self.monitor.destroy_node()
         self.node.destroy_node()
 
-    def publish(self, stamp_ns, names, position, effort, reference, velocity=None):
+    def publish(self, stamp_ns, names, position, effort, reference, velocity=None, tau_cmd=None):
         msg = JointState(name=list(names), position=list(position), effort=list(effort),
-                         velocity=list(velocity) if velocity is not None else [])
+                         velocity=list(velocity) if velocity is not None and len(velocity) == len(names) else [])
         msg.header.stamp = to_time(stamp_ns)
         self.states.publish(msg)
         if reference is not None:
-            cmd = JointState(name=list(names), position=list(reference))
+            cmd = JointState(name=list(names), position=list(reference),
+                             effort=list(tau_cmd) if tau_cmd is not None else list(effort))
             cmd.header.stamp = to_time(stamp_ns)
             self.commands.publish(cmd)
 
@@ -95,7 +96,7 @@ def streams():
 
 def publish_run(h, s, start_ns, rows, pace=0.0005, mutate=None):
     for k in rows:
-        args = [start_ns + k * MS, JOINT_NAMES, s["q_sensor"][k], s["tau_meas"][k], s["q_ref"][k]]
+        args = [start_ns + k * MS, JOINT_NAMES, s["q_sensor"][k], s["tau_meas"][k], s["q_ref"][k], s["v_sensor"][k]]
         if mutate:
             args = mutate(k, args)
             if args is None:
@@ -145,7 +146,7 @@ def test_every_bad_input_is_counted_and_the_node_keeps_going(harness, streams):
     start = 9_000 * 1_000 * MS
 
     def corrupt(k, args):
-        stamp, names, pos, eff, ref = args
+        stamp, names, pos, eff, ref, vel = args
         pos, eff = pos.copy(), eff.copy()
         if k == 300:
             pos[2] = np.nan                          # non-finite value
@@ -159,7 +160,7 @@ def test_every_bad_input_is_counted_and_the_node_keeps_going(harness, streams):
             stamp = start + 335 * MS                 # duplicate stamp
         elif 350 <= k < 360:
             return None                              # a gap of 10 samples
-        return [stamp, names, pos, eff, ref]
+        return [stamp, names, pos, eff, ref, vel]
 
     publish_run(harness, streams, start, range(700), mutate=corrupt)
     time.sleep(1.3)
@@ -179,18 +180,40 @@ def test_every_bad_input_is_counted_and_the_node_keeps_going(harness, streams):
 def test_time_going_backwards_resets_once_and_recovers(harness, streams):
     publish_run(harness, streams, 11_000 * 1_000 * MS, range(400))
     publish_run(harness, streams, 1_000 * 1_000 * MS, range(400, 800))  # a restarted simulator
-    assert wait_for(lambda: harness.monitor.pipeline.time_resets == 1, 5)
-    assert harness.monitor.pipeline.buffer_fill()[0] > 0.5
+    counters = harness.monitor.pipeline.streams["joint_states"].counters
+    assert wait_for(lambda: counters.restarts == 1, 5)
+    assert wait_for(lambda: harness.monitor.pipeline.buffer_fill()[0] > 0.35, 5)
+    assert harness.monitor.pipeline.streams["joint_commands"].counters.restarts == 1
 
 
-def test_without_joint_commands_no_fault_claims(harness, streams):
+def test_without_joint_commands_the_sensor_side_alone_is_diagnosed(harness, streams):
     start = 13_000 * 1_000 * MS
-    for k in range(500):
-        harness.publish(start + k * MS, JOINT_NAMES, streams["q_sensor"][k], streams["tau_meas"][k], None)
+    for k in range(600):
+        harness.publish(start + k * MS, JOINT_NAMES, streams["q_sensor"][k], streams["tau_meas"][k], None,
+                        streams["v_sensor"][k])
         time.sleep(0.0005)
-    assert wait_for(lambda: harness.labels and harness.labels[-1].status[0].message.startswith("no reference"), 5)
-    last = harness.labels[-1]
-    assert all(level_int(s.level) == 1 and status_values(s)["label"] == "" for s in last.status)
+
+    def sensor_only(msg):
+        return all(status_values(s)["state"] in ("sensor_only", "low_confidence") for s in msg.status)
+
+    assert wait_for(lambda: harness.labels and sensor_only(harness.labels[-1]), 5)
+    for status in harness.labels[-1].status:
+        if status_values(status)["state"] == "sensor_only" and status_values(status)["label"]:
+            assert "actuator not assessed (no /joint_commands)" in status.message
+            assert level_int(status.level) in (1, 2)  # WARN: sensor healthy; ERROR: a sensor fault
+
+
+def test_an_eq12_model_without_joint_commands_makes_no_fault_claims(rclpy_context, tmp_path, streams):
+    h = Harness(rclpy_context, write_untrained_model(tmp_path / "eq12.pt", kind="two_channel"), stale_timeout=0.3)
+    try:
+        start = 15_000 * 1_000 * MS
+        for k in range(500):
+            h.publish(start + k * MS, JOINT_NAMES, streams["q_sensor"][k], streams["tau_meas"][k], None)
+            time.sleep(0.0005)
+        assert wait_for(lambda: h.labels and h.labels[-1].status[0].message.startswith("no reference"), 5)
+        assert all(level_int(s.level) == 1 and status_values(s)["label"] == "" for s in h.labels[-1].status)
+    finally:
+        h.close()
 
 
 def test_parameters_are_validated_on_set(harness):
@@ -215,7 +238,7 @@ def test_refuses_to_start_without_a_usable_model(tmp_path, ros_env, model_file):
     corrupt.write_bytes(model_file.read_bytes()[:1000])
     (tmp_path / "corrupt.json").write_text(model_file.with_suffix(".json").read_text())
     bad = run_monitor(["-p", f"model_path:={corrupt}"], ros_env)
-    assert bad.returncode == 2 and "corrupt.pt: truncated or corrupted" in bad.stderr
+    assert bad.returncode == 2 and "corrupt.pt: contents do not match corrupt.json (SHA-256 differs)" in bad.stderr
     mismatched = tmp_path / "mismatch.pt"
     mismatched.write_bytes(model_file.read_bytes())
     meta = model_file.with_suffix(".json").read_text().replace('"F10 healthy"', '"F10 fine"')

@@ -1,20 +1,26 @@
-"""MonitorPipeline without ROS: alignment, windows, gaps, every bad-input case, debounce."""
+"""MonitorPipeline without ROS: serialized messages in, verdicts out; every bad-input case counted."""
+
+import tracemalloc
 
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 
 from model_fixtures import write_untrained_model
 
-from fault_monitor.labels import get_label
 from fault_monitor.model_io import load_model
-from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, feed_streams
-from fault_monitor.verdict import Level, State
+from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
+from fault_monitor.pipeline.feed import encode_joint_states, feed_arrays
+from fault_monitor.robot_model import build_robot_model
+from fault_monitor.ros.stamps import to_time
+from fault_monitor.verdict import State
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
 
-N = len(JOINT_NAMES)
 MS = 1_000_000
 T0 = 1_000_000 * MS  # stamps start at 1000 s
+STREAM_KEYS = ("q_sensor", "v_sensor", "tau_meas", "q_ref", "qd_ref", "tau_cmd")
 
 
 @pytest.fixture(scope="module")
@@ -23,257 +29,266 @@ def model(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def eq12(tmp_path_factory):
+    return load_model(write_untrained_model(tmp_path_factory.mktemp("e") / "e.pt", kind="two_channel"))
+
+
+@pytest.fixture(scope="module")
 def streams():
-    return ArmSimulator(SimConfig(seed=4)).run(1200)
+    out = ArmSimulator(SimConfig(seed=4)).run(1500)
+    return {k: out[k] for k in STREAM_KEYS}
 
 
-class Clock:
-    def __init__(self):
-        self.t = 0
-
-    def __call__(self):
-        return self.t
+@pytest.fixture(scope="module")
+def robot():
+    return build_robot_model(None, JOINT_NAMES)
 
 
-def make(model, **kw):
-    return MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES, hop=50, **kw), clock_ns=Clock())
+def make(model, robot, **kw):
+    return MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES, hop=50, **kw), robot, clock_ns=lambda: 0)
 
 
-def feed(p, s, rows, names=JOINT_NAMES, commands=True, mutate=None):
+def message(stamp, names, position, velocity=(), effort=()):
+    msg = JointState(name=list(names), position=[float(x) for x in position],
+                     velocity=[float(x) for x in velocity], effort=[float(x) for x in effort])
+    msg.header.stamp = to_time(stamp)
+    return serialize_message(msg)
+
+
+def feed(p, s, rows, commands=True, mutate=None, names=JOINT_NAMES, base=T0):
+    """Message by message; `mutate(k, stamp, states_bytes)` may replace or drop (None) a states message."""
     out = []
-    for k in rows:
-        stamp = T0 + k * MS
-        pos, eff, ref = s["q_sensor"][k].copy(), s["tau_meas"][k].copy(), s["q_ref"][k].copy()
-        if mutate:
-            stamp, pos, eff, ref = mutate(k, stamp, pos, eff, ref)
-        p.push_message("joint_states", stamp, names, (pos, eff), 1)
+    stamps = base + np.asarray(list(rows)) * MS
+    rows = list(rows)
+    states = encode_joint_states(names, stamps, s["q_sensor"][rows], s["v_sensor"][rows], s["tau_meas"][rows])
+    refs = encode_joint_states(names, stamps, s["q_ref"][rows], s["qd_ref"][rows], s["tau_cmd"][rows])
+    for k, stamp, state, ref in zip(rows, stamps, states, refs):
+        if mutate is not None:
+            state = mutate(k, int(stamp), state)
+        if state is not None:
+            out.extend(p.add("joint_states", state, 1).hops)
         if commands:
-            p.push_message("joint_commands", stamp, names, (ref,), 1)
-        out.extend(p.process())
+            out.extend(p.add("joint_commands", ref, 1).hops)
+    out.extend(p.flush().hops)
     return out
 
 
-def test_windows_are_classified_at_every_hop_once_full(model, streams):
-    p = make(model)
-    results = feed(p, streams, range(600))
-    stamps = [s for s, _ in results]
-    assert stamps == sorted(stamps) and all((s - T0) % (50 * MS) == 0 for s in stamps)
-    first_full = [s for s, v in results if v[0].state is not State.INSUFFICIENT_DATA][0]
-    assert first_full == T0 + 300 * MS  # sample 255 is the first full N1=256 window; next hop is 300
-    assert all(v.state is State.INSUFFICIENT_DATA for s, vs in results if s < first_full for v in vs)
-    last = results[-1][1]
-    assert [v.joint for v in last] == list(JOINT_NAMES)
-    assert all(len(v.probabilities) == 10 for v in last)
-    assert last[0].window_end_ns - last[0].window_start_ns == 255 * MS
+def classified(hops):
+    return [(stamp, vs) for stamp, vs in hops if any(v.raw_label is not None for v in vs)]
 
 
-def test_alignment_is_by_stamp_not_arrival(model, streams):
-    in_order = make(model)
-    a = feed(in_order, streams, range(500))
-    shuffled = make(model)
-    # all commands of a 20-sample block arrive after their states
+def test_windows_are_classified_at_every_hop_once_full(model, robot, streams):
+    p = make(model, robot)
+    hops = feed(p, streams, range(800))
+    stamps = [s for s, _ in hops]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert all((s - T0) % (50 * MS) == 0 for s in stamps)
+    done = classified(hops)
+    # the first complete window: N1 samples after the residual filter's warm-up
+    assert done and (done[0][0] - T0) // MS >= 256 + 60 - 1
+    assert all(v.state in (State.CLASSIFIED, State.LOW_CONFIDENCE) for _, vs in done for v in vs)
+    assert all(len(v.probabilities) == 10 for _, vs in done for v in vs)
+
+
+def test_any_queue_size_gives_the_same_verdicts(model, robot, streams):
+    """The node (queue of 25) and replay (bag order) feed the same bytes: label for label equal."""
+    a = feed(make(model, robot), streams, range(900))
+    b = feed(make(model, robot, queue_limit=1), streams, range(900))
+    c = feed(make(model, robot, queue_limit=1000), streams, range(900))
+    for other in (b, c):
+        assert [s for s, _ in a] == [s for s, _ in other]
+        assert [[v.probabilities for v in vs] for _, vs in a] == [[v.probabilities for v in vs] for _, vs in other]
+
+
+def test_alignment_is_by_stamp_not_arrival(model, robot, streams):
+    """Commands arriving 30 ms after the states (another process, a slower path): the same windows."""
+    interleaved = classified(feed(make(model, robot), streams, range(700)))
+    p = make(model, robot)
+    stamps = T0 + np.arange(700) * MS
+    states = encode_joint_states(JOINT_NAMES, stamps, streams["q_sensor"][:700], streams["v_sensor"][:700],
+                                 streams["tau_meas"][:700])
+    refs = encode_joint_states(JOINT_NAMES, stamps, streams["q_ref"][:700], streams["qd_ref"][:700],
+                               streams["tau_cmd"][:700])
     out = []
-    for block in range(0, 500, 20):
-        for k in range(block, block + 20):
-            shuffled.push_message("joint_states", T0 + k * MS, JOINT_NAMES,
-                                  (streams["q_sensor"][k], streams["tau_meas"][k]), 1)
-        for k in range(block, block + 20):
-            shuffled.push_message("joint_commands", T0 + k * MS, JOINT_NAMES, (streams["q_ref"][k],), 1)
-            out.extend(shuffled.process())
-    assert [s for s, _ in a] == [s for s, _ in out]
-    for (_, va), (_, vb) in zip(a, out):
-        assert [v.probabilities for v in va] == [v.probabilities for v in vb]
+    for k in range(730):
+        if k < 700:
+            out.extend(p.add("joint_states", states[k], 1).hops)
+        if k >= 30:
+            out.extend(p.add("joint_commands", refs[k - 30], 1).hops)
+    out.extend(p.flush().hops)
+    late = {s: vs for s, vs in classified(out)}
+    for stamp, vs in interleaved:
+        assert [v.probabilities for v in late[stamp]] == [v.probabilities for v in vs]
 
 
-def test_block_push_equals_message_by_message(model, streams):
-    a = feed(make(model), streams, range(700))
-    p = make(model)
-    ks = np.arange(700)
-    stamps = T0 + ks * MS
-    p.push_block("joint_states", stamps, JOINT_NAMES, [streams["q_sensor"][:700], streams["tau_meas"][:700]], 1)
-    p.push_block("joint_commands", stamps, JOINT_NAMES, [streams["q_ref"][:700]], 1)
-    b = p.process()
-    assert [s for s, _ in a] == [s for s, _ in b]
-    assert [[v.raw_label for v in vs] for _, vs in a] == [[v.raw_label for v in vs] for _, vs in b]
+def test_a_gap_invalidates_windows_until_refilled(model, robot, streams):
+    p = make(model, robot)
+    hops = feed(p, streams, [k for k in range(1400) if not 600 <= k < 620])
+    c = p.streams["joint_states"].counters
+    assert c.gaps == 1 and c.dropped_samples == 20
+    after = [(s - T0) // MS for s, vs in hops if s > T0 + 620 * MS and vs[0].raw_label is not None]
+    assert after and after[0] >= 620 + 60 + 256 - 1   # refill + warm-up, never across the gap
+    gap_windows = [vs for s, vs in hops if T0 + 600 * MS <= s < T0 + (620 + 316) * MS]
+    assert all(v.state is State.INSUFFICIENT_DATA for vs in gap_windows for v in vs)
 
 
-def test_a_gap_invalidates_windows_until_refilled(model, streams):
-    p = make(model)
-    results = feed(p, streams, [k for k in range(900) if not 400 <= k < 410])
-    c = p.counters["joint_states"]
-    assert c.gaps == 1 and c.dropped_samples == 10
-    for stamp, verdicts in results:
-        k = (stamp - T0) // MS
-        spans_gap = k - 255 <= 409 and k >= 400
-        if spans_gap:
-            assert all(v.state is State.INSUFFICIENT_DATA and v.raw_label is None for v in verdicts), k
-    assert any((s - T0) // MS > 409 + 255 and vs[0].raw_label is not None for s, vs in results)
-
-
-def test_non_finite_values_are_counted_and_invalidate_only_that_joint(model, streams):
-    def nan_on_wrist(k, stamp, pos, eff, ref):
+def test_bad_values_are_counted(model, robot, streams):
+    def corrupt(k, stamp, data):
+        q, v, e = streams["q_sensor"][k].copy(), streams["v_sensor"][k], streams["tau_meas"][k]
+        if k == 300:
+            q[2] = np.nan
+            return message(stamp, JOINT_NAMES, q, v, e)
+        if k == 310:
+            return message(stamp, JOINT_NAMES, q, v, e[:4])            # effort length differs from name
+        if k == 320:
+            return message(stamp, JOINT_NAMES, q, v, ())               # no effort
+        if k == 330:
+            return message(0, JOINT_NAMES, q, v, e)                    # zero stamp
+        if k == 340:
+            return message(T0 + 335 * MS, JOINT_NAMES, q, v, e)        # duplicate stamp
         if k == 350:
-            pos[3] = np.nan
-            eff[4] = np.inf
-        return stamp, pos, eff, ref
-    p = make(model)
-    results = feed(p, streams, range(600), mutate=nan_on_wrist)
-    assert p.counters["joint_states"].rejected["non_finite"] == 1
-    at_400 = dict(results)[T0 + 400 * MS]
-    assert at_400[3].state is State.INSUFFICIENT_DATA and at_400[4].state is State.INSUFFICIENT_DATA
-    assert at_400[0].raw_label is not None
+            return b"\x00\x01\x00\x00garbage"                          # undecodable bytes
+        if k == 360:
+            return message(stamp, list(JOINT_NAMES[:5]) + ["gripper"], q, v, e)   # unknown + missing joint
+        return data
+
+    p = make(model, robot)
+    feed(p, streams, range(700), mutate=corrupt)
+    r = p.streams["joint_states"].counters.rejected
+    c = p.streams["joint_states"].counters
+    assert (r["non_finite"], r["length_mismatch"], r["missing_effort"], r["zero_stamp"], r["duplicate_stamp"],
+            r["undecodable"]) == (1, 1, 1, 1, 1, 1)
+    assert c.unknown_joint_messages == 1 and c.missing_joint_messages == 1
+    assert c.messages == 700
 
 
-def test_length_mismatch_and_missing_effort_are_rejected(model, streams):
-    p = make(model)
-    assert not p.push_message("joint_states", T0, JOINT_NAMES, (streams["q_sensor"][0][:5], streams["tau_meas"][0]), 1)
-    assert not p.push_message("joint_states", T0, JOINT_NAMES, (streams["q_sensor"][0], []), 1)
-    assert p.counters["joint_states"].rejected["length_mismatch"] == 1
-    assert p.counters["joint_states"].rejected["missing_effort"] == 1
+def test_out_of_order_samples_are_counted_and_used(model, robot, streams):
+    order = list(range(700))
+    order[400], order[401] = order[401], order[400]
+    p = make(model, robot)
+    hops = feed(p, streams, order)
+    assert p.streams["joint_states"].counters.out_of_order == 1
+    assert classified(hops)
 
 
-def test_unknown_and_missing_joints_are_counted(model, streams):
-    p = make(model)
-    names = list(JOINT_NAMES[:5]) + ["gripper_joint"]  # wrist3 missing, gripper unknown
-    results = feed(p, streams, range(400), names=names)
-    c = p.counters["joint_states"]
-    assert c.missing_joint_messages == 400 and c.unknown_joint_messages == 400
-    last = results[-1][1]
-    assert last[5].state is State.INSUFFICIENT_DATA and last[0].raw_label is not None
+def test_a_restart_resets_once_per_stream_and_recovers(model, robot, streams):
+    p = make(model, robot)
+    feed(p, streams, range(500))
+    before = (p.classifier.windows_classified, p.classifier.windows_sensor_only)
+    feed(p, streams, range(500, 1400), mutate=lambda k, stamp, d: message(
+        stamp - 400_000 * MS, JOINT_NAMES, streams["q_sensor"][k], streams["v_sensor"][k], streams["tau_meas"][k]))
+    # the commands keep the old time base: only the states restarted; windows wait for commands
+    assert p.streams["joint_states"].counters.restarts == 1
+    assert p.streams["joint_commands"].counters.restarts == 0
+    classified_since = p.classifier.windows_classified - before[0]
+    assert classified_since > 0 and p.classifier.windows_sensor_only - before[1] == classified_since
 
 
-def test_zero_stamps_are_rejected(model, streams):
-    p = make(model)
-    assert not p.push_message("joint_states", 0, JOINT_NAMES, (streams["q_sensor"][0], streams["tau_meas"][0]), 1)
-    assert p.counters["joint_states"].rejected["zero_stamp"] == 1
+def test_both_streams_restarting_resume_labels(model, robot, streams):
+    p = make(model, robot)
+    feed(p, streams, range(600), base=T0 + 10_000 * MS)
+    again = feed(p, streams, range(1300))   # 10 s earlier: a restarted simulator
+    assert p.streams["joint_states"].counters.restarts == 1
+    assert p.streams["joint_commands"].counters.restarts == 1
+    assert classified(again)[-1][1][0].state in (State.CLASSIFIED, State.LOW_CONFIDENCE)
 
 
-def test_out_of_order_and_duplicate_stamps_are_counted(model, streams):
-    def swap(k, stamp, pos, eff, ref):
-        return (stamp + MS if k % 100 == 10 else stamp - MS if k % 100 == 11 else stamp), pos, eff, ref
-    p = make(model)
-    feed(p, streams, range(400), mutate=swap)
-    assert p.counters["joint_states"].out_of_order == 4
-    k = 50
-    p.push_message("joint_states", T0 + 399 * MS, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 1)
-    assert p.counters["joint_states"].rejected["duplicate_stamp"] == 1
+@pytest.mark.parametrize("ahead_s", [3600.0, 2.0 ** 31 - 1 - 2000])  # the latter: sec = INT32_MAX
+def test_one_stamp_far_ahead_is_an_outlier_not_an_hour_of_hops(model, robot, streams, ahead_s):
+    def future(k, stamp, data):
+        if k == 500:
+            return message(stamp + int(ahead_s * 1e9), JOINT_NAMES, streams["q_sensor"][k], streams["v_sensor"][k],
+                           streams["tau_meas"][k])
+        return data
+
+    p = make(model, robot)
+    tracemalloc.start()
+    hops = feed(p, streams, range(1000), mutate=future)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert p.streams["joint_states"].counters.rejected["future_stamp"] == 1
+    assert p.streams["joint_states"].counters.jumps_forward == 0
+    assert len(hops) <= 1000 // 50 + 2 and peak < 200e6
 
 
-def test_time_jumping_backwards_resets_the_buffers(model, streams):
-    p = make(model)
-    feed(p, streams, range(400))
-    assert p.last_state >= 0
-    restart = lambda k, stamp, pos, eff, ref: (stamp - 380 * MS - 5_000 * MS, pos, eff, ref)  # noqa: E731
-    feed(p, streams, range(390, 400), mutate=restart)
-    assert p.time_resets == 1
-    assert p.buffer_fill()[0] < 0.1
+def test_a_real_forward_jump_is_bounded_and_reported(model, robot, streams):
+    p = make(model, robot)
+    feed(p, streams, range(600))
+    out = []
+    later = 600_000 * MS
+    stamps = T0 + later + np.arange(600, 1400) * MS
+    rows = slice(600, 1400)
+    states = encode_joint_states(JOINT_NAMES, stamps, streams["q_sensor"][rows], streams["v_sensor"][rows],
+                                 streams["tau_meas"][rows])
+    refs = encode_joint_states(JOINT_NAMES, stamps, streams["q_ref"][rows], streams["qd_ref"][rows],
+                               streams["tau_cmd"][rows])
+    events = []
+    for s, r in zip(states, refs):
+        for stream, data in (("joint_states", s), ("joint_commands", r)):
+            result = p.add(stream, data, 1)
+            out.extend(result.hops)
+            events.extend(result.events)
+    assert [e.kind for e in events] == ["jump_forward", "jump_forward"]
+    assert len(out) <= 800 // 50 + 2
 
 
-def test_old_time_base_queued_on_the_other_stream_is_not_a_second_restart(model, streams):
-    # The states' subscription sees the restart first; commands of the old time base are
-    # still queued and arrive after it. They are dropped and counted, not taken for a
-    # second restart when the new time base's commands follow.
-    p = make(model)
-    feed(p, streams, range(400))
-    new_base = T0 - 5_000 * MS
-    for k in range(400, 420):
-        p.push_message("joint_states", new_base + k * MS, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 2)
-    for k in range(400, 420):  # late, old base
-        p.push_message("joint_commands", T0 + k * MS, JOINT_NAMES, (streams["q_ref"][k],), 3)
-    for k in range(400, 420):
-        p.push_message("joint_commands", new_base + k * MS, JOINT_NAMES, (streams["q_ref"][k],), 4)
-    assert p.time_resets == 1
-    assert p.counters["joint_commands"].rejected["before_restart"] == 20
-    assert p.counters["joint_commands"].samples == 420 * N  # 400 before, 20 after the restart
+def test_without_commands_the_residual_model_diagnoses_the_sensor_side(model, robot, streams):
+    hops = feed(make(model, robot), streams, range(700), commands=False)
+    done = classified(hops)
+    assert done and all(v.state in (State.SENSOR_ONLY, State.LOW_CONFIDENCE) for _, vs in done for v in vs)
 
 
-def test_feeding_arrays_in_blocks_gives_what_messages_give(model, streams):
-    by_message = feed(make(model), streams, range(800))
-    stamps = T0 + np.arange(800, dtype=np.int64) * MS
-    by_block = feed_streams(make(model), stamps, JOINT_NAMES, streams["q_sensor"][:800], streams["tau_meas"][:800],
-                            streams["q_ref"][:800], block=300)
-    assert [s for s, _ in by_block] == [s for s, _ in by_message]
-    for (_, a), (_, b) in zip(by_block, by_message):
-        assert [(v.state, v.raw_label, v.label) for v in a] == [(v.state, v.raw_label, v.label) for v in b]
-        assert np.allclose([v.probabilities for v in a if v.probabilities], [v.probabilities for v in b if v.probabilities],
-                           atol=1e-5)
+def test_without_commands_an_eq12_model_makes_no_claims(eq12, streams):
+    hops = feed(MonitorPipeline(eq12, PipelineConfig(joints=JOINT_NAMES), None, clock_ns=lambda: 0), streams,
+                range(700), commands=False)
+    assert hops and all(v.state is State.NO_REFERENCE and v.label is None for _, vs in hops[-5:] for v in vs)
 
 
-def test_without_reference_no_fault_claims(model, streams):
-    p = make(model)
-    results = feed(p, streams, range(500), commands=False)
-    assert results
-    for _, verdicts in results:
-        for v in verdicts:
-            assert v.state is State.NO_REFERENCE and v.level is Level.WARN and v.label is None
-            assert "no reference" in v.message
+def test_stale_after_timeout(model, robot, streams):
+    p = make(model, robot, stale_timeout_s=0.5)
+    feed(p, streams, range(100))
+    assert not p.tick(int(0.2e9)).hops
+    stale = p.tick(int(2e9)).hops
+    assert stale and all(v.state is State.STALE for v in stale[0][1])
 
 
-def test_stale_after_timeout(model, streams):
-    p = make(model, stale_timeout_s=0.5)
-    feed(p, streams, range(50))
-    assert p.stale_verdicts(now_ns=1 + int(0.1e9)) is None
-    stale = p.stale_verdicts(now_ns=1 + int(0.6e9))
-    assert stale and all(v.state is State.STALE and v.level is Level.STALE for v in stale)
+def test_messages_split_per_joint_group_are_merged_by_stamp(model, robot, streams):
+    """Some drivers publish one JointState per joint group with the same stamp."""
+    p = make(model, robot)
+    out = []
+    for k in range(700):
+        stamp = T0 + k * MS
+        for group in (slice(0, 3), slice(3, 6)):
+            out += p.add("joint_states", message(stamp, JOINT_NAMES[group], streams["q_sensor"][k][group],
+                                                 streams["v_sensor"][k][group], streams["tau_meas"][k][group]), 1).hops
+        out += p.add("joint_commands", message(stamp, JOINT_NAMES, streams["q_ref"][k], (), streams["tau_cmd"][k]),
+                     1).hops
+    out += p.flush().hops
+    assert classified(out)
 
 
-def test_debounce_needs_k_agreeing_confident_windows(model):
-    p = make(model, debounce=3, confidence_threshold=0.6)
-    f6 = np.full(10, 0.01, dtype=np.float32)
-    f6[5] = 0.91
-    weak = np.full(10, 0.1, dtype=np.float32)
-    v1 = p._classified(0, f6, T0)
-    v2 = p._classified(0, f6, T0 + 50 * MS)
-    assert v1.label is None and v2.label is None and v2.level is Level.WARN
-    v3 = p._classified(0, f6, T0 + 100 * MS)
-    assert v3.label is get_label("F6") and v3.since_ns == T0 + 100 * MS and v3.level is Level.ERROR
-    v4 = p._classified(0, weak, T0 + 150 * MS)
-    assert v4.state is State.LOW_CONFIDENCE and v4.label is get_label("F6") and v4.level is Level.WARN
-    assert v4.raw_label is not None and v4.confidence == pytest.approx(0.1)
+def test_a_publisher_cycling_name_orders_does_not_grow_memory(model, robot, streams):
+    p = make(model, robot)
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        order = rng.permutation(6)
+        names = [JOINT_NAMES[i] for i in order]
+        p.add("joint_states", message(T0 + k * MS, names, streams["q_sensor"][k % 1500][order],
+                                      streams["v_sensor"][k % 1500][order], streams["tau_meas"][k % 1500][order]), 1)
+    assert len(p.streams["joint_states"]._columns) <= 64
 
 
-def test_config_is_validated(model):
-    with pytest.raises(ValueError, match="duplicate"):
+def test_feed_arrays_is_the_message_path(model, robot, streams):
+    a = feed(make(model, robot), streams, range(900))
+    stamps = T0 + np.arange(900) * MS
+    b = feed_arrays(make(model, robot), stamps, JOINT_NAMES, {k: v[:900] for k, v in streams.items()}).hops
+    assert [[v.probabilities for v in vs] for _, vs in a] == [[v.probabilities for v in vs] for _, vs in b]
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="distinct"):
         PipelineConfig(joints=("a", "a"))
     with pytest.raises(ValueError, match="confidence"):
         PipelineConfig(joints=("a",), confidence_threshold=2.0)
-
-
-def test_queued_messages_give_the_same_verdicts_as_direct_pushes(model, streams):
-    direct = feed(make(model), streams, range(700))
-    p = make(model)
-    queued = []
-    for k in range(700):
-        stamp = T0 + k * MS
-        if p.enqueue("joint_states", stamp, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 1):
-            queued.extend(p.flush())
-        if p.enqueue("joint_commands", stamp, JOINT_NAMES, (streams["q_ref"][k],), 1):
-            queued.extend(p.flush())
-    queued.extend(p.flush())
-    assert [s for s, _ in direct] == [s for s, _ in queued]
-    assert [[v.probabilities for v in vs] for _, vs in direct] == [[v.probabilities for v in vs] for _, vs in queued]
-
-
-def test_context_model_needs_every_joint_and_matches_block_processing(tmp_path, streams):
-    ctx = load_model(write_untrained_model(tmp_path / "ctx.pt", context=True))
-    assert ctx.context and ctx.module.in_channels == 18
-    p = make(ctx)
-    names = list(JOINT_NAMES[:5])  # wrist3 never arrives: no joint can be classified
-    results = feed(p, streams, range(500), names=names)
-    assert all(v.state is State.INSUFFICIENT_DATA for _, vs in results for v in vs)
-    a = feed(make(ctx), streams, range(600))
-    assert any(v.raw_label is not None for _, vs in a for v in vs)
-
-
-def test_messages_split_per_joint_group_are_merged_by_stamp(model, streams):
-    """Some drivers publish one JointState per joint group with the same stamp."""
-    p = make(model)
-    out = []
-    for k in range(600):
-        stamp = T0 + k * MS
-        for group in (slice(0, 3), slice(3, 6)):
-            p.push_message("joint_states", stamp, JOINT_NAMES[group],
-                           (streams["q_sensor"][k][group], streams["tau_meas"][k][group]), 1)
-        p.push_message("joint_commands", stamp, JOINT_NAMES, (streams["q_ref"][k],), 1)
-        out.extend(p.process())
-    assert out[-1][1][0].raw_label is not None and out[-1][1][5].raw_label is not None
+    with pytest.raises(ValueError, match="stale_timeout_s"):
+        PipelineConfig(joints=("a",), stale_timeout_s=float("inf"))

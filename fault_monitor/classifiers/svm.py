@@ -59,7 +59,7 @@ class SVMMethod(WindowClassifier):
         start = time.perf_counter()
         rng = np.random.default_rng(seed)
         self.centre, self.scale = normalisation(train, seed=seed)
-        self.onehot_channels = train.signals.shape[1] if train.context else 0
+        self.onehot_channels = len(train.spec.indicator_channels)  # the last channels: one-hot, flag
         train_idx = np.sort(balanced_epoch(train.label, self.max_per_class, rng))
         val_idx = np.sort(balanced_epoch(val.label, self.val_per_class, np.random.default_rng(seed + 1)))
         x_train, y_train = self.features(train.batch(train_idx)), train.label[train_idx]

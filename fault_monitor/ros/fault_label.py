@@ -3,11 +3,18 @@
 /fault_label (published by `monitor`, written by `replay`), one DiagnosticStatus per
 monitored joint:
   name         joint name               hardware_id  robot name (parameter)
-  level        OK: F10 healthy; ERROR: a fault; WARN: low confidence, insufficient
-               data or no reference; STALE: no data within the timeout
-  message      e.g. "F6 actuator_offset"
+  level        OK: F10 healthy; ERROR: a fault (also a sensor fault found without
+               /joint_commands); WARN: low confidence, insufficient data, no reference,
+               or sensor-side only with the sensor healthy; STALE: no data within the timeout
+  message      e.g. "F6 actuator_offset", "F6 actuator_offset (F8 indistinguishable on
+               shoulder_joint)", "sensor healthy; actuator not assessed (no /joint_commands)"
   values       label, class_id, confidence, p_F1 .. p_F10, raw_label, since,
-               window_start, window_end, latency_ms, state
+               window_start, window_end, latency_ms, state, ambiguous_with, latched
+               ambiguous_with: comma-separated labels the physics cannot tell from `label`
+               on this joint in this window ("" when none; never set for F10: the per-joint
+               table in /diagnostics says where healthy and an offset look alike);
+               latched: "true" when the label is an offset seen at its onset and invisible
+               since (pipeline/tracker.py says how the latch clears)
 header.stamp is the sensor time of the window's last sample. Stamps in values are
 "<sec>.<nanosec:09d>" strings; probabilities and confidence have 4 decimals.
 
@@ -28,7 +35,7 @@ from fault_monitor.ros.stamps import level_byte, stamp_text, to_time
 from fault_monitor.verdict import JointVerdict, Level
 
 FAULT_LABEL_KEYS = ("label", "class_id", "confidence", *(f"p_{c}" for c in CODES), "raw_label", "since",
-                    "window_start", "window_end", "latency_ms", "state")
+                    "window_start", "window_end", "latency_ms", "state", "ambiguous_with", "latched")
 FAULT_TRUTH_KEYS = ("label", "class_id", "sensor_gain", "sensor_offset", "actuator_gain", "actuator_offset", "since")
 
 
@@ -49,6 +56,8 @@ def verdict_status(verdict: JointVerdict, hardware_id: str) -> DiagnosticStatus:
         "window_end": stamp_text(verdict.window_end_ns),
         "latency_ms": f"{verdict.latency_ms:.3f}",
         "state": verdict.state.value,
+        "ambiguous_with": ",".join(label.code for label in verdict.ambiguous_with),
+        "latched": "true" if verdict.latched else "false",
     }
     return DiagnosticStatus(level=level_byte(verdict.level), name=verdict.joint, message=verdict.message,
                             hardware_id=hardware_id, values=[KeyValue(key=k, value=v) for k, v in values.items()])

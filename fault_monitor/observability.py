@@ -1,0 +1,144 @@
+"""What the physics can and cannot see, computed per window from the residual front end.
+
+A fault class is only as visible as its smallest fault's trace in the residuals. Per
+window and joint (the "residual" input, model_input.py):
+- sensor offset: hidden when the offset estimate's standard error (sensor_estimator.py)
+  exceeds offset_min / z and no position jump (the onset) lies in the window. The
+  estimator's standard error stays at its prior where the joint's angle never enters the
+  dynamics (shoulder_joint), and where gravity barely loads it (wrist3_joint, wrist2_joint
+  without payload): there F2 reads as F10 and F8 as F6.
+- sensor gain: hidden when the gain estimate's standard error exceeds kappa_min / z (a
+  slow, small motion): F1 reads as F10, F5 as F4, F9 as F6.
+- actuator gain (r_a = (rho - 1) tau_cmd): hidden when (1 - rho_max) RMS(tau_cmd) is below
+  z torque-noise standard errors over the window (no torque demanded); told from an offset
+  only when tau_cmd varies: (1 - rho_max) std(tau_cmd) against the same bound.
+- without /joint_commands no actuator mode is visible at all.
+
+Two labels are indistinguishable in a window when they differ only in hidden modes. The
+ambiguity SET of a label is what the monitor publishes (`ambiguous_with`, the set less the
+label itself); its CANONICAL member (the simplest explanation: healthy before offset before
+gain before malfunction) is what the classifier is trained to say there, so the label does
+not flip between twins that look the same. `table` aggregates the per-window result over
+sampled windows into the per-joint table of README and /diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fault_monitor.labels import LABELS, FaultKind, FaultLabel
+
+SIGNAL = {"r_a": 0, "tau_cmd": 1, "delta_sensor": 2, "jump": 3, "r_m": 4, "offset_std": 5, "gain_std": 6,
+          "offset_z": 7, "gain_z": 8, "frozen": 9}   # model_input.RESIDUAL_SIGNALS
+# Preference among twins: what the label says when the physics cannot decide.
+_RANK = {FaultKind.HEALTHY: 0, FaultKind.OFFSET: 1, FaultKind.GAIN: 2, FaultKind.MALFUNCTION: 3}
+HIDDEN_MODES = ("sensor_offset", "sensor_gain", "actuator_gain", "actuator_gain_vs_offset", "actuator",
+                "sensor_offset_after_onset")   # the last: hidden once the onset has left the window
+
+
+@dataclass(frozen=True)
+class ObservabilityConfig:
+    """The smallest faults the monitor is meant to see (the fault model's ranges) and the margin z."""
+
+    z: float = 3.0
+    offset_min: float = math.radians(1.0)           # rad
+    kappa_min: float = 1.0 / 0.95 - 1.0             # sensor gain 0.95
+    actuator_gain_min: float = 0.10                 # rho 0.90
+    torque_noise: tuple[float, ...] = (0.05, 0.05, 0.05, 0.02, 0.02, 0.02)   # N m per sample
+    jump_threshold: float = math.radians(0.1)       # rad: a position step no velocity explains
+
+    def to_dict(self) -> dict:
+        return {"z": self.z, "offset_min": self.offset_min, "kappa_min": self.kappa_min,
+                "actuator_gain_min": self.actuator_gain_min, "torque_noise": list(self.torque_noise),
+                "jump_threshold": self.jump_threshold}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ObservabilityConfig":
+        return cls(float(d["z"]), float(d["offset_min"]), float(d["kappa_min"]), float(d["actuator_gain_min"]),
+                   tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]))
+
+
+def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | bool,
+                 config: ObservabilityConfig) -> np.ndarray:
+    """(B, 6) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint."""
+    joint = np.asarray(joint, dtype=np.int64)
+    n = signals.shape[-1]
+    jumped = np.abs(signals[:, SIGNAL["jump"]]).max(axis=-1) > config.jump_threshold
+    offset_std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
+    gain_std = signals[:, SIGNAL["gain_std"]].mean(axis=-1)
+    tau_cmd = signals[:, SIGNAL["tau_cmd"]].astype(np.float64)
+    bound = config.z * np.asarray(config.torque_noise)[joint] / math.sqrt(n)
+    rms = np.sqrt((tau_cmd ** 2).mean(axis=-1))
+    spread = tau_cmd.std(axis=-1)
+    present = np.broadcast_to(np.asarray(commands, dtype=bool), joint.shape)
+    out = np.zeros((signals.shape[0], len(HIDDEN_MODES)), dtype=bool)
+    out[:, 5] = offset_std * config.z > config.offset_min
+    out[:, 0] = out[:, 5] & ~jumped
+    out[:, 1] = (gain_std * config.z > config.kappa_min) & ~jumped
+    out[:, 2] = present & (config.actuator_gain_min * rms < bound)
+    out[:, 3] = present & (config.actuator_gain_min * spread < bound)
+    out[:, 4] = ~present
+    return out
+
+
+def _component_class(kind: FaultKind, hidden: np.ndarray, sensor: bool) -> frozenset[FaultKind]:
+    """The kinds a component could be, given the hidden modes (one window)."""
+    same = {kind}
+    if sensor:
+        if hidden[0] and kind in (FaultKind.HEALTHY, FaultKind.OFFSET):
+            same |= {FaultKind.HEALTHY, FaultKind.OFFSET}
+        if hidden[1] and kind in (FaultKind.HEALTHY, FaultKind.GAIN):
+            same |= {FaultKind.HEALTHY, FaultKind.GAIN}
+            if hidden[0]:
+                same |= {FaultKind.OFFSET}
+        return frozenset(same)
+    if hidden[4]:
+        return frozenset(FaultKind)
+    if hidden[2] and kind in (FaultKind.HEALTHY, FaultKind.GAIN):
+        same |= {FaultKind.HEALTHY, FaultKind.GAIN}
+    if hidden[3] and kind in (FaultKind.GAIN, FaultKind.OFFSET):
+        same |= {FaultKind.GAIN, FaultKind.OFFSET}
+    return frozenset(same)
+
+
+def ambiguity_set(label: FaultLabel, hidden: np.ndarray) -> tuple[FaultLabel, ...]:
+    """Every label indistinguishable from `label` in a window with these hidden modes (label included)."""
+    sensor = _component_class(label.sensor, hidden, sensor=True)
+    actuator = _component_class(label.actuator, hidden, sensor=False)
+    return tuple(other for other in LABELS if other.sensor in sensor and other.actuator in actuator)
+
+
+def canonical(label: FaultLabel, hidden: np.ndarray) -> FaultLabel:
+    """The simplest member of label's ambiguity set: what the classifier is trained to say."""
+    return min(ambiguity_set(label, hidden), key=lambda other: (_RANK[other.actuator] + _RANK[other.sensor],
+                                                              _RANK[other.sensor], other.class_id))
+
+
+def set_masks(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """(B, 10) bool: the ambiguity set of each window's label (class indices) under its hidden modes."""
+    cache: dict[tuple, np.ndarray] = {}
+    out = np.zeros((labels.shape[0], len(LABELS)), dtype=bool)
+    for i, (lab, row) in enumerate(zip(labels.tolist(), hidden)):
+        key = (lab, *row.tolist())
+        mask = cache.get(key)
+        if mask is None:
+            mask = np.zeros(len(LABELS), dtype=bool)
+            mask[[other.index for other in ambiguity_set(LABELS[lab], row)]] = True
+            cache[key] = mask
+        out[i] = mask
+    return out
+
+
+def canonical_labels(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """Each window's label (class index) replaced by its canonical twin."""
+    cache: dict[tuple, int] = {}
+    out = np.empty_like(labels)
+    for i, (lab, row) in enumerate(zip(labels.tolist(), hidden)):
+        key = (lab, *row.tolist())
+        if key not in cache:
+            cache[key] = canonical(LABELS[lab], row).index
+        out[i] = cache[key]
+    return out

@@ -1,0 +1,217 @@
+"""MonitorPipeline: serialized JointStates in, per-joint verdicts out, the same for node and replay.
+
+The route of one sample, each step a stage of its own:
+
+    add(stream, data, arrival)                     the node's raw callbacks, replay's bag messages
+      -> queue the bytes until a hop may be due    (peek_stamp_ns: no decoding per message)
+      -> decode.decode_joint_states                CDR -> rows, rejects counted
+      -> streams.StreamBuffer.write                validation, ring buffers, time bases -> events
+      -> features.FeatureStage.advance             residual front end over /joint_states
+      -> classify.ClassifierStage.classify         every due window, one batched forward pass
+      -> tracker.Tracker                           debounce, state, ambiguity, offset latch
+      -> JointVerdict per joint                    latency computed here, once
+    <- PipelineOutput(hops, events)                published by the node, written by replay
+
+`tick(now)` (the node's timer) writes what is queued and reports STALE when /joint_states
+stopped. Plain Python and numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fault_monitor.labels import LABELS
+from fault_monitor.model_io import LoadedModel
+from fault_monitor.pipeline.classify import ClassifierStage, HopWindows
+from fault_monitor.pipeline.config import SAMPLE_PERIOD_NS, STREAMS, PipelineConfig
+from fault_monitor.pipeline.decode import decode_joint_states, peek_stamp_ns
+from fault_monitor.pipeline.features import FeatureStage
+from fault_monitor.pipeline.streams import StreamBuffer, StreamEvent
+from fault_monitor.pipeline.tracker import Decision, Tracker
+from fault_monitor.robot_model import RobotModel
+from fault_monitor.verdict import JointVerdict, State
+
+
+@dataclass
+class PipelineOutput:
+    hops: list[tuple[int, list[JointVerdict]]] = field(default_factory=list)   # (stamp_ns, verdicts) in order
+    events: list[StreamEvent] = field(default_factory=list)
+
+    def extend(self, other: "PipelineOutput") -> None:
+        self.hops.extend(other.hops)
+        self.events.extend(other.events)
+
+
+class MonitorPipeline:
+    def __init__(self, model: LoadedModel, config: PipelineConfig, robot: RobotModel | None = None,
+                 clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.model = model
+        self.config = config
+        self.joints = config.joints
+        self.window = model.window
+        model_joints = model.joint_names
+        # A foreign robot's joints map onto the training arm's by position when the names differ.
+        order = [model_joints.index(n) if n in model_joints else i for i, n in enumerate(self.joints)]
+        if max(order) >= model.spec.joints or len(self.joints) != model.spec.joints:
+            raise ValueError(f"{len(self.joints)} joints monitored but the model was trained on {model.spec.joints}")
+        self.spec = model.spec.select_fusion(order)
+        self.clock_ns = clock_ns
+        self.capacity = self.window + config.slack
+        tolerance = config.jump_tolerance
+        self.streams = {s: StreamBuffer(s, self.joints, self.capacity, tolerance) for s in STREAMS}
+        self.features = FeatureStage(self.spec, robot, len(self.joints), self.capacity)
+        self.classifier = ClassifierStage(model, self.spec)
+        self.tracker = Tracker(len(self.joints), config.debounce, config.confidence_threshold)
+        self._queued: dict[str, tuple[list[bytes], list[int]]] = {s: ([], []) for s in STREAMS}
+        self.next_boundary = -1
+        self.events_seen: Counter = Counter()
+        self.hops_published = 0
+
+    @property
+    def counters(self):
+        return {s: b.counters for s, b in self.streams.items()}
+
+    # -- the way in -----------------------------------------------------------------
+    def add(self, stream: str, data: bytes, arrival_ns: int) -> PipelineOutput:
+        """One serialized JointState of `stream`; returns every hop it completed (often none)."""
+        if stream not in self._queued:
+            raise ValueError(f"unknown stream {stream!r}; expected one of {STREAMS}")
+        datas, arrivals = self._queued[stream]
+        datas.append(data)
+        arrivals.append(arrival_ns)
+        stamp = peek_stamp_ns(data)
+        due = stamp is not None and self.next_boundary >= 0 and \
+            (stamp + SAMPLE_PERIOD_NS // 2) // SAMPLE_PERIOD_NS >= self.next_boundary
+        if due or len(datas) >= self.config.queue_limit:
+            return self.flush()
+        return PipelineOutput()
+
+    def tick(self, now_ns: int) -> PipelineOutput:
+        """Timer: write what is queued; STALE verdicts when /joint_states stopped."""
+        out = self.flush()
+        last = self.streams["joint_states"].counters.last_arrival_ns
+        if not last or now_ns - last >= self.config.stale_timeout_s * 1e9:
+            stamp = max(self.streams["joint_states"].newest, 0) * SAMPLE_PERIOD_NS
+            decisions = [self.tracker.not_classified(j, State.STALE) for j in range(len(self.joints))]
+            out.hops.append((stamp, self._verdicts(decisions, stamp, None)))
+        return out
+
+    def flush(self) -> PipelineOutput:
+        """Write every queued message, then classify every hop both streams have passed."""
+        out = PipelineOutput()
+        for stream, (datas, arrivals) in self._queued.items():
+            if datas:
+                self._queued[stream] = ([], [])
+                out.events += self._write(stream, datas, arrivals)
+        out.extend(self._classify_due())
+        return out
+
+    def clear_latches(self) -> int:
+        return self.tracker.clear_latches()
+
+    def set_robot(self, robot: RobotModel) -> None:
+        self.features.set_robot(robot)
+
+    # -- stages -----------------------------------------------------------------------
+    def _write(self, stream: str, datas: list[bytes], arrivals: list[int]) -> list[StreamEvent]:
+        buffer = self.streams[stream]
+        rejected: Counter = Counter()
+        rows = decode_joint_states(stream, datas, rejected)
+        buffer.counters.messages += sum(rejected.values())
+        buffer.counters.rejected.update(rejected)
+        arrival = np.asarray(arrivals, dtype=np.int64)
+        events = []
+        for run in rows:
+            events += buffer.write(run, arrival[run.order])
+        for event in events:
+            self.events_seen[(event.stream, event.kind)] += 1
+            if event.stream == "joint_states":  # a new time base: residuals, boundaries and labels start over
+                self.features.reset()
+                self.tracker.reset()
+                self.next_boundary = -1
+        if self.next_boundary < 0 and self.streams["joint_states"].newest >= 0:
+            first = self.streams["joint_states"].oldest()
+            self.next_boundary = (first // self.config.hop + 1) * self.config.hop
+        return events
+
+    def _commands_follow(self) -> bool:
+        """The command stream is alive and close enough behind the states to wait for it."""
+        states, commands = self.streams["joint_states"].newest, self.streams["joint_commands"].newest
+        return commands >= 0 and states - commands <= self.config.reference_timeout_s * 1000
+
+    def _classify_due(self) -> PipelineOutput:
+        out = PipelineOutput()
+        states = self.streams["joint_states"]
+        if states.newest < 0 or self.next_boundary < 0:
+            return out
+        frontier = states.newest
+        if self._commands_follow():
+            frontier = min(frontier, self.streams["joint_commands"].newest)
+        hop = self.config.hop
+        if frontier < self.next_boundary:
+            return out
+        # Never more hops than the buffers hold: a long silence or a jump is not walked hop by hop.
+        first = max(self.next_boundary, frontier - self.capacity + 1)
+        boundaries = list(range(-(-first // hop) * hop, frontier + 1, hop))
+        self.next_boundary = (frontier // hop + 1) * hop
+        if not boundaries:
+            return out
+        self.features.advance(states, boundaries[-1])
+        for hop_windows in self.classifier.classify(boundaries, states, self.streams["joint_commands"],
+                                                    self.features, self.clock_ns):
+            stamp = hop_windows.boundary * SAMPLE_PERIOD_NS
+            out.hops.append((stamp, self._verdicts(self._decide(hop_windows), stamp, hop_windows.boundary)))
+        return out
+
+    def _decide(self, hop: HopWindows) -> list[Decision]:
+        decisions = []
+        uses_commands = self.spec.kind != "residual"
+        for j, p in enumerate(hop.probabilities):
+            if p is None:
+                state = State.NO_REFERENCE if uses_commands and not hop.commands else State.INSUFFICIENT_DATA
+                decisions.append(self.tracker.not_classified(j, state))
+            else:
+                jump = self._newest_jump(j, hop.boundary)
+                decisions.append(self.tracker.classified(j, p, hop.hidden[j], hop.commands, jump,
+                                                         hop.boundary * SAMPLE_PERIOD_NS))
+        return decisions
+
+    def _newest_jump(self, j: int, boundary: int) -> float:
+        """The largest position jump of joint j in the newest hop (0 below the threshold)."""
+        if not self.features.active:
+            return 0.0
+        index = np.arange(boundary - self.config.hop + 1, boundary + 1)
+        jumps = np.where(self.features.valid(index), self.features.gather("jump", index)[:, j], 0.0)
+        k = int(np.argmax(np.abs(jumps)))
+        return float(jumps[k]) if abs(jumps[k]) > self.model.observability.jump_threshold else 0.0
+
+    def _verdicts(self, decisions: list[Decision], stamp_ns: int, boundary: int | None) -> list[JointVerdict]:
+        """Verdicts of one hop; latency = now - arrival of the later message of the window's last sample."""
+        arrival = 0
+        if boundary is not None:
+            arrival = max(self.streams[s].arrival_of(boundary) for s in STREAMS)
+        latency = (self.clock_ns() - arrival) / 1e6 if arrival else float("nan")
+        start = stamp_ns - (self.window - 1) * SAMPLE_PERIOD_NS
+        self.hops_published += 1
+        return [JointVerdict(joint=self.joints[j], state=d.state, label=d.label, raw_label=d.raw,
+                             confidence=d.confidence, probabilities=d.probabilities, since_ns=d.since_ns,
+                             window_start_ns=start, window_end_ns=stamp_ns, latency_ms=latency,
+                             ambiguous_with=d.ambiguous_with, latched=d.latched)
+                for j, d in enumerate(decisions)]
+
+    # -- statistics -------------------------------------------------------------------
+    def buffer_fill(self) -> list[float]:
+        """Fraction of each joint's latest window present in /joint_states (0..1)."""
+        states = self.streams["joint_states"]
+        if states.newest < 0:
+            return [0.0] * len(self.joints)
+        index = np.arange(states.newest - self.window + 1, states.newest + 1)
+        return states.present(index).mean(axis=0).tolist()
+
+
+__all__ = ["LABELS", "MonitorPipeline", "PipelineOutput"]
