@@ -1,4 +1,4 @@
-"""Dashboard load bench (issue 6): does watching the robot slow the monitor down?
+"""Dashboard load bench: does watching the robot slow the monitor down?
 
 sim_joint, monitor, dashboard_bridge and dashboard run as real processes. In alternating
 segments (without, with, without, with, ...) there are either no viewers, or 5 Foxglove
@@ -152,10 +152,7 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(round(q / 100 * (len(ordered) - 1))))]
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--clients-worker"]:
-        return clients_worker(argv[1:])
+def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="seconds with clients (the same without)")
     parser.add_argument("--segments", type=int, default=12, help="with-client segments, alternating with none")
@@ -163,73 +160,78 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--decimate-hz", type=float, default=0.0, help="bridge decimate_hz (0: full 1 kHz)")
     parser.add_argument("--niceness", type=int, default=None, help="the dashboards' niceness (default: theirs, 19)")
     parser.add_argument("--model", default="", help="monitor model_path (default: the shipped model)")
-    args = parser.parse_args(argv)
-    segment_s = args.seconds / args.segments
-    logs = Path(tempfile.mkdtemp(prefix="bench_dashboards_"))
-    print(f"process logs in {logs}", flush=True)
+    return parser.parse_args(argv)
+
+
+def start_stack(args: argparse.Namespace, env: dict, logs: Path) -> dict[str, subprocess.Popen]:
     nice = ["-p", f"niceness:={args.niceness}"] if args.niceness is not None else []
-    load_before = os.getloadavg()
-    with Domain() as domain:
-        env = domain.env
-        procs = {
-            "sim_joint": start([str(BIN / "sim_joint")], env, logs / "sim_joint.log"),
-            "monitor": start([str(BIN / "monitor"), *(["--ros-args", "-p", f"model_path:={args.model}"]
-                                                      if args.model else [])], env, logs / "monitor.log"),
-            "bridge": start([str(BIN / "dashboard_bridge"), "--ros-args", "-p", "port:=0", "-p",
-                             f"decimate_hz:={args.decimate_hz}", *nice], env, logs / "bridge.log"),
-            "page": start([str(BIN / "dashboard"), "--ros-args", "-p", "port:=0", *nice], env, logs / "page.log"),
-        }
-        listener = None
-        try:
-            bridge_port = wait_for_line(logs / "bridge.log", PORT_LINES["bridge"], procs["bridge"]).group(1)
-            page_port = wait_for_line(logs / "page.log", PORT_LINES["page"], procs["page"]).group(1)
-            listener = LatencyListener()
-            deadline = time.monotonic() + 90
-            while len(listener.samples) < 20:
-                if time.monotonic() > deadline or procs["monitor"].poll() is not None:
-                    raise SystemExit("no classified /fault_label from the monitor:\n"
-                                     + (logs / "monitor.log").read_text(errors="replace"))
-                time.sleep(0.2)
-            time.sleep(3.0)  # past start-up transients
-            phases: dict[str, dict] = {p: {"latency": [], "cpu": {n: 0.0 for n in procs}, "wall": 0.0, "clients": []}
-                                       for p in ("without clients", "with clients")}
+    return {
+        "sim_joint": start([str(BIN / "sim_joint")], env, logs / "sim_joint.log"),
+        "monitor": start([str(BIN / "monitor"), *(["--ros-args", "-p", f"model_path:={args.model}"]
+                                                  if args.model else [])], env, logs / "monitor.log"),
+        "bridge": start([str(BIN / "dashboard_bridge"), "--ros-args", "-p", "port:=0", "-p",
+                         f"decimate_hz:={args.decimate_hz}", *nice], env, logs / "bridge.log"),
+        "page": start([str(BIN / "dashboard"), "--ros-args", "-p", "port:=0", *nice], env, logs / "page.log"),
+    }
 
-            def account(phase: str, begin: float, end: float, cpu0: dict) -> None:
-                phases[phase]["latency"] += listener.between(begin, end)
-                phases[phase]["wall"] += end - begin
-                for n, p in procs.items():
-                    phases[phase]["cpu"][n] += cpu_seconds(p.pid) - cpu0[n]
 
-            for segment in range(args.segments):
-                cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
-                begin = time.monotonic()
-                time.sleep(segment_s)
-                account("without clients", begin, time.monotonic(), cpu0)
-                print(f"segment {segment + 1}/{args.segments}: {args.clients} + {args.clients} clients for "
-                      f"{segment_s:.0f} s", flush=True)
-                worker = subprocess.Popen(
-                    [sys.executable, __file__, "--clients-worker", f"ws://127.0.0.1:{bridge_port}",
-                     f"ws://127.0.0.1:{page_port}/ws", str(args.clients), str(segment_s)],
-                    env=env, stdout=subprocess.PIPE, text=True, cwd=REPO)
-                if worker.stdout.readline().strip() != "connected":
-                    raise SystemExit("the clients did not connect (see the dashboards' logs)")
-                cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
-                begin = time.monotonic()
-                closing = worker.stdout.readline()
-                account("with clients", begin, time.monotonic(), cpu0)
-                if closing.strip() != "closing":
-                    raise SystemExit("the clients stopped early")
-                phases["with clients"]["clients"].append(json.loads(worker.stdout.readline()))
-                worker.wait(timeout=30)
-                time.sleep(SETTLE_S)
-        finally:
-            if listener is not None:
-                listener.close()
-            for proc in procs.values():
-                stop(proc)
+def wait_for_labels(listener: LatencyListener, monitor: subprocess.Popen, logs: Path) -> None:
+    deadline = time.monotonic() + 90
+    while len(listener.samples) < 20:
+        if time.monotonic() > deadline or monitor.poll() is not None:
+            raise SystemExit("no classified /fault_label from the monitor:\n"
+                             + (logs / "monitor.log").read_text(errors="replace"))
+        time.sleep(0.2)
+    time.sleep(3.0)  # past start-up transients
 
+
+class Phases:
+    """Latency samples, CPU seconds per process and client figures, per phase (without / with clients)."""
+
+    def __init__(self, listener: LatencyListener, procs: dict[str, subprocess.Popen]) -> None:
+        self.listener = listener
+        self.procs = procs
+        self.data = {p: {"latency": [], "cpu": {n: 0.0 for n in procs}, "wall": 0.0, "clients": []}
+                     for p in ("without clients", "with clients")}
+
+    def cpu_now(self) -> dict[str, float]:
+        return {n: cpu_seconds(p.pid) for n, p in self.procs.items()}
+
+    def account(self, phase: str, begin: float, end: float, cpu0: dict[str, float]) -> None:
+        data = self.data[phase]
+        data["latency"] += self.listener.between(begin, end)
+        data["wall"] += end - begin
+        for n, cpu in self.cpu_now().items():
+            data["cpu"][n] += cpu - cpu0[n]
+
+
+def run_segments(args: argparse.Namespace, phases: Phases, env: dict, ports: tuple[str, str]) -> None:
+    """Alternate: a segment without viewers, then one with the clients (a child process) connected."""
+    segment_s = args.seconds / args.segments
+    for segment in range(args.segments):
+        cpu0, begin = phases.cpu_now(), time.monotonic()
+        time.sleep(segment_s)
+        phases.account("without clients", begin, time.monotonic(), cpu0)
+        print(f"segment {segment + 1}/{args.segments}: {args.clients} + {args.clients} clients for {segment_s:.0f} s",
+              flush=True)
+        urls = [f"ws://127.0.0.1:{ports[0]}", f"ws://127.0.0.1:{ports[1]}/ws"]
+        worker = subprocess.Popen([sys.executable, __file__, "--clients-worker", *urls, str(args.clients),
+                                   str(segment_s)], env=env, stdout=subprocess.PIPE, text=True, cwd=REPO)
+        if worker.stdout.readline().strip() != "connected":
+            raise SystemExit("the clients did not connect (see the dashboards' logs)")
+        cpu0, begin = phases.cpu_now(), time.monotonic()
+        closing = worker.stdout.readline()
+        phases.account("with clients", begin, time.monotonic(), cpu0)
+        if closing.strip() != "closing":
+            raise SystemExit("the clients stopped early")
+        phases.data["with clients"]["clients"].append(json.loads(worker.stdout.readline()))
+        worker.wait(timeout=30)
+        time.sleep(SETTLE_S)
+
+
+def summarize(phases: Phases) -> list[dict]:
     rows = []
-    for phase, data in phases.items():
+    for phase, data in phases.data.items():
         latency = data["latency"]
         if len(latency) < 20:
             raise SystemExit(f"{phase}: only {len(latency)} latency samples")
@@ -237,24 +239,51 @@ def main(argv: list[str] | None = None) -> int:
                "latency_p50_ms": round(percentile(latency, 50), 2), "latency_p99_ms": round(percentile(latency, 99), 2)}
         row |= {f"cpu_{n}_%": round(100 * c / data["wall"], 1) for n, c in data["cpu"].items()}
         clients = data["clients"]
-        row["bridge_msgs_per_client_s"] = round(sum(c["bridge_msgs_per_client_s"] for c in clients) / len(clients)) \
-            if clients else 0
-        row["cpu_clients_%"] = round(sum(c["clients_cpu_%"] for c in clients) / len(clients), 1) if clients else 0
-        row["page_msgs_per_client_s"] = round(sum(c["page_msgs_per_client_s"] for c in clients) / len(clients), 1) \
-            if clients else 0
+
+        def mean(key: str, digits: int) -> float:
+            return round(sum(c[key] for c in clients) / len(clients), digits) if clients else 0
+        row |= {"bridge_msgs_per_client_s": mean("bridge_msgs_per_client_s", 0),
+                "cpu_clients_%": mean("clients_cpu_%", 1), "page_msgs_per_client_s": mean("page_msgs_per_client_s", 1)}
         rows.append(row)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--clients-worker"]:
+        return clients_worker(argv[1:])
+    args = parse_args(argv)
+    logs = Path(tempfile.mkdtemp(prefix="bench_dashboards_"))
+    print(f"process logs in {logs}", flush=True)
+    load_before = os.getloadavg()
+    with Domain() as domain:
+        procs = start_stack(args, domain.env, logs)
+        listener = None
+        try:
+            ports = tuple(wait_for_line(logs / f"{name}.log", PORT_LINES[name], procs[name]).group(1)
+                          for name in ("bridge", "page"))
+            listener = LatencyListener()
+            wait_for_labels(listener, procs["monitor"], logs)
+            phases = Phases(listener, procs)
+            run_segments(args, phases, domain.env, ports)
+        finally:
+            if listener is not None:
+                listener.close()
+            for proc in procs.values():
+                stop(proc)
+    rows = summarize(phases)
     ratio = rows[1]["latency_p99_ms"] / rows[0]["latency_p99_ms"]
     print_table(rows)
     verdict = "meets" if ratio <= GOAL else "misses"
+    load = [round(load_before[0], 2), round(os.getloadavg()[0], 2)]
     print(f"\n/fault_label latency p99 with {args.clients} bridge + {args.clients} page clients / without: "
-          f"{ratio:.2f} ({verdict} the goal <= {GOAL:.2f})")
+          f"{ratio:.2f} ({verdict} the goal <= {GOAL:.2f}); 1-min load average {load[0]} before, {load[1]} after")
     write_results("bench_dashboards", rows, {
         "p99_ratio_with_over_without": round(ratio, 3), "goal": GOAL, "clients_per_dashboard": args.clients,
         "seconds_with_clients": args.seconds, "segments": args.segments, "bridge_decimate_hz": args.decimate_hz,
         "dashboards_niceness": 19 if args.niceness is None else args.niceness,
         "bridge_topics": "default (/fault_label, /diagnostics, /joint_states, /joint_commands, /fault_truth)",
-        "model": args.model or "shipped models/dcnn.pt",
-        "load_average_1min_before_after": [round(load_before[0], 2), round(os.getloadavg()[0], 2)]})
+        "model": args.model or "shipped models/dcnn.pt", "load_average_1min_before_after": load})
     return 0
 
 

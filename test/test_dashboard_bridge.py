@@ -18,6 +18,7 @@ import websockets
 from rclpy.serialization import deserialize_message
 
 from conftest import Processes, executable, wait_for
+from dashboard_wire import exchange, get_request, status_code, upgrade_request
 from model_fixtures import monitor_model
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -125,9 +126,10 @@ def test_unsupported_subprotocols_and_plain_http_are_refused_with_a_reason(stack
 
     response = run(scenario())
     assert response.status_code == 400 and b"foxglove.websocket.v1" in response.body
-    with socket.create_connection(("127.0.0.1", int(stack["url"].rsplit(":", 1)[1])), timeout=5) as plain:
-        plain.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")
-        assert plain.recv(4096).startswith(b"HTTP/1.1 426")  # a browser pointed at it learns it needs WebSocket
+    port = int(stack["url"].rsplit(":", 1)[1])
+    plain = exchange(port, get_request(port))
+    assert status_code(plain) == 426  # a browser pointed at it learns it needs WebSocket
+    # the first refusal is logged at once (later ones in a summary line, at most one per 30 s)
     assert wait_for(lambda: "handshake refused (400" in Processes.output(stack["bridge"]), 5)
 
 
@@ -137,6 +139,49 @@ def delivered_fraction(messages: list[tuple[str, int, bytes]], topic: str) -> fl
     if len(stamps) < 2:
         return 0.0
     return len(stamps) / ((stamps[-1] - stamps[0]) // 1_000_000 + 1)
+
+
+async def misbehave(url: str, port: int) -> None:
+    """Every kind of bad client, one after the other."""
+    # 1. garbage, unknown ops, a channel id nobody advertised, client publishing
+    async with FoxgloveClient.connect(url) as rude:
+        await rude.wait_for_channels(["/fault_label"])
+        for text in ("{not json", '{"op": "dance"}',
+                     json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 99999}]}),
+                     json.dumps({"op": "advertise", "channels": [{"id": 1, "topic": "/cmd"}]})):
+            await rude.send_raw(text)
+        await rude.send_raw(b"\xff\x00garbage")
+        for expected in ("not JSON", "unknown op 'dance'", "channel 99999 is not advertised",
+                         "'clientPublish' capability", "unknown binary opcode 0xff"):
+            await rude.wait_for_status(expected)
+
+    # 2. a subscriber that vanishes mid-stream: no close handshake, the TCP connection just dies
+    vanishing = await FoxgloveClient.connect(url)
+    await vanishing.subscribe(["/joint_states", "/joint_commands"])
+    await vanishing.next_message_on("/joint_states", 30)
+    vanishing.ws.transport.abort()
+
+    # 3. not even HTTP, a page that re-pointed its own name at 127.0.0.1, a page of another site
+    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+    writer.write(b"\x16\x03\x01\x02\x00garbage that is no HTTP request\r\n\r\n")
+    await writer.drain()
+    assert (await asyncio.wait_for(reader.read(), 10)).startswith(b"HTTP/1.1 400")  # then closed
+    writer.close()
+    for request in (upgrade_request(port, host=f"evil.example:{port}"),
+                    upgrade_request(port, origin="https://evil.example")):
+        assert status_code(await asyncio.to_thread(exchange, port, request)) == 403
+
+
+async def bridge_status(client: FoxgloveClient, accept, timeout: float = 10.0) -> dict[str, str]:
+    """The bridge's own status on /diagnostics, once `accept(values)` holds."""
+    await client.subscribe(["/diagnostics"])
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        _, diagnostics = await first_decoded(client, "/diagnostics", DiagnosticArray)
+        mine = [s for s in diagnostics.status if s.name == "dashboard_bridge: clients"]
+        if mine and accept(status_values(mine[0])):
+            return status_values(mine[0])
+    raise AssertionError("no dashboard_bridge status on /diagnostics that fits")
 
 
 def test_bad_clients_are_logged_and_the_others_keep_streaming(stack):
@@ -152,53 +197,24 @@ def test_bad_clients_are_logged_and_the_others_keep_streaming(stack):
             await healthy.subscribe(["/joint_states", "/fault_label"])
             await healthy.next_message_on("/joint_states", 30)
             before = await delivered_over(healthy, 2.0)
-
-            # 1. garbage, unknown ops, a channel id nobody advertised, client publishing
-            async with FoxgloveClient.connect(stack["url"]) as rude:
-                await rude.wait_for_channels(["/fault_label"])
-                for text in ("{not json", '{"op": "dance"}',
-                             json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 99999}]}),
-                             json.dumps({"op": "advertise", "channels": [{"id": 1, "topic": "/cmd"}]})):
-                    await rude.send_raw(text)
-                await rude.send_raw(b"\xff\x00garbage")
-                for expected in ("not JSON", "unknown op 'dance'", "channel 99999 is not advertised",
-                                 "'clientPublish' capability", "unknown binary opcode 0xff"):
-                    await rude.wait_for_status(expected)
-
-            # 2. a subscriber that vanishes mid-stream: no close handshake, the TCP connection just dies
-            vanishing = await FoxgloveClient.connect(stack["url"])
-            await vanishing.subscribe(["/joint_states", "/joint_commands"])
-            await vanishing.next_message_on("/joint_states", 30)
-            vanishing.ws.transport.abort()
-
-            # 3. not even HTTP
-            reader, writer = await asyncio.open_connection("127.0.0.1", port)
-            writer.write(b"\x16\x03\x01\x02\x00garbage that is no HTTP request\r\n\r\n")
-            await writer.drain()
-            assert await asyncio.wait_for(reader.read(), 10) == b""  # closed on us
-            writer.close()
-
+            await misbehave(stack["url"], port)
             after = await delivered_over(healthy, 2.0)
-
             # the bridge counts what it refused in its own status on /diagnostics
-            await healthy.subscribe(["/diagnostics"])
-            deadline = time.monotonic() + 10
-            while time.monotonic() < deadline:
-                _, diagnostics = await first_decoded(healthy, "/diagnostics", DiagnosticArray)
-                mine = [s for s in diagnostics.status if s.name == "dashboard_bridge: clients"]
-                if mine and int(status_values(mine[0])["problems"]) >= 6:
-                    return before, after, status_values(mine[0])
-            raise AssertionError("no dashboard_bridge status counting the bad clients on /diagnostics")
+            values = await bridge_status(healthy, lambda v: int(v["problems"]) >= 5 and int(v["refused_origin"]) >= 1)
+            return before, after, values
 
     before, after, counters = run(scenario())
-    assert int(counters["clients_total"]) >= 4 and int(counters["clients"]) >= 1
+    assert int(counters["clients_total"]) >= 3 and int(counters["clients"]) >= 1
+    # refused connections by reason (the not-HTTP one and the earlier tests' 400 and 426 are "request")
+    assert int(counters["refused_host"]) >= 1 and int(counters["refused_origin"]) >= 1
+    assert int(counters["refused_request"]) >= 1 and int(counters["refused_capacity"]) == 0
     # the healthy client did not notice: (nearly) every 1 kHz sample of the period reached it
     # (relative to before: on a starved machine the bridge itself falls behind)
     assert before > 0.5 and after > 0.5 * before, (before, after)
     assert stack["bridge"].poll() is None, Processes.output(stack["bridge"])
     log = Processes.output(stack["bridge"])
     for expected in ("not JSON", "unknown op 'dance'", "channel 99999 is not advertised",
-                     "unknown binary opcode 0xff", "not an HTTP request"):
+                     "unknown binary opcode 0xff"):  # what a connected client did wrong is logged (a few per client)
         assert expected in log, f"{expected!r} not logged"
     assert "Traceback" not in log
 
@@ -249,11 +265,14 @@ def test_help_needs_no_ros_and_bad_parameters_are_refused_with_the_reason(tmp_pa
             port = taken.getsockname()[1]
             refusals = [
                 (["dashboard_bridge", "-p", "decimate_topics:=['/fault_label']", "-p", "decimate_hz:=100.0"],
-                 "/fault_label is never decimated"),
-                (["dashboard_bridge", "-p", "decimate_hz:=-5.0"], "decimate_hz: must be >= 0"),
-                (["dashboard_bridge", "-p", f"port:={port}"], f"cannot listen on 127.0.0.1:{port}"),
-                (["dashboard", "-p", f"model_info:={tmp_path / 'none.json'}"], "none.json does not exist"),
-                (["dashboard", "-p", "fused_rate_hz:=0.0"], "fused_rate_hz: must lie in"),
+                 ("/fault_label is never decimated",)),
+                (["dashboard_bridge", "-p", "decimate_hz:=-5.0"], ("decimate_hz", ">= 0")),
+                (["dashboard_bridge", "-p", f"port:={port}"], (f"cannot listen on 127.0.0.1:{port}",)),
+                (["dashboard_bridge", "-p", "max_connections:=0"], ("max_connections", "0")),
+                (["dashboard_bridge", "-p", "allowed_origins:=[1, 2]"], ("allowed_origins",)),
+                (["dashboard", "-p", f"model_info:={tmp_path / 'none.json'}"], ("none.json does not exist",)),
+                (["dashboard", "-p", "fused_rate_hz:=0.0"], ("fused_rate_hz", "0.1")),
+                (["dashboard", "-p", "allowed_hosts:=localhost"], ("allowed_hosts",)),
             ]
             # all at once: each is a process start, and they do not interfere
             helps = [subprocess.Popen([executable(name), "--help"], env={"PATH": "/usr/bin:/bin"}, text=True,
@@ -268,7 +287,7 @@ def test_help_needs_no_ros_and_bad_parameters_are_refused_with_the_reason(tmp_pa
             for proc, ((name, *params), expected) in zip(refused, refusals):
                 _, err = proc.communicate(timeout=90)
                 assert proc.returncode == 2, (name, params, err)
-                assert "refusing to start" in err and expected in err and "Traceback" not in err, err
+                assert "refusing to start" in err and all(e in err for e in expected) and "Traceback" not in err, err
     finally:
         release_domain_id(domain)
 

@@ -23,6 +23,7 @@ import pytest
 import websockets
 
 from conftest import REPO, Processes, executable, wait_for
+from dashboard_wire import body_of, exchange, get_request, status_code, upgrade_request
 from model_fixtures import monitor_model, trained_model
 
 from fault_monitor.dashboards.status_page_server import STATIC_DIR
@@ -60,7 +61,7 @@ def stack(tmp_path_factory):
         assert wait_for(lambda: PAGE_LINE.search(Processes.output(page)) or page.poll() is not None, 30)
         match = PAGE_LINE.search(Processes.output(page))
         assert match, f"dashboard did not start:\n{Processes.output(page)}"
-        yield {"url": f"http://127.0.0.1:{match.group(1)}", "page": page}
+        yield {"url": f"http://127.0.0.1:{match.group(1)}", "page": page, "port": int(match.group(1)), "domain": domain}
     finally:
         procs.stop_all()
         release_domain_id(domain)
@@ -98,8 +99,12 @@ def test_websocket_streams_status_changes_and_fused_signal_and_shrugs_off_bad_cl
             # a client that sends junk, and one that vanishes without a close handshake
             async with websockets.connect(ws_url) as rude:
                 await rude.recv()
-                await rude.send("{garbage")
-                await rude.send(b"\x00\x01binary")
+                await rude.send("{garbage")                 # text: counted and ignored
+                await rude.send(b"\x00\x01binary")          # binary: the page accepts none, RFC 6455's 1003
+                with pytest.raises(websockets.ConnectionClosed) as closed:
+                    while True:
+                        await asyncio.wait_for(rude.recv(), 10)
+                assert closed.value.rcvd.code == 1003
             vanishing = await websockets.connect(ws_url)
             await vanishing.recv()
             vanishing.transport.abort()
@@ -118,8 +123,53 @@ def test_websocket_streams_status_changes_and_fused_signal_and_shrugs_off_bad_cl
     assert fused["joints"] == list(JOINT_NAMES) and len(fused["values"]) == 6
     assert all(len(channel) == len(fused["t"]) for joint in fused["values"] for channel in joint)
     log = Processes.output(stack["page"])
-    assert wait_for(lambda: "unexpected bytes/chars" in Processes.output(stack["page"]), 5), log
+    assert wait_for(lambda: "unexpected chars" in Processes.output(stack["page"]), 5), log
     assert stack["page"].poll() is None and "Traceback" not in Processes.output(stack["page"])
+
+
+def page_status_on_diagnostics(domain: int, accept, timeout: float = 20.0) -> dict[str, str]:
+    """The dashboard node's own status on /diagnostics, once `accept(values)` holds."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fault_monitor.ros.fault_label import status_values
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("test_dashboard_page_diagnostics", context=context)
+        seen: list[dict[str, str]] = []
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda msg: seen.extend(
+            status_values(s) for s in msg.status if s.name == "dashboard: page"), 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not (seen and accept(seen[-1])):
+            executor.spin_once(timeout_sec=0.2)
+        executor.shutdown()
+        node.destroy_node()
+        assert seen and accept(seen[-1]), f"no dashboard status on /diagnostics that fits: {seen[-1:]}"
+        return seen[-1]
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_other_sites_and_rebinding_pages_are_refused_and_counted_on_diagnostics(stack):
+    port = stack["port"]
+    rebinding = exchange(port, get_request(port, "/state.json", host=f"evil.example:{port}"))
+    assert status_code(rebinding) == 403 and "allowed_hosts" in body_of(rebinding)
+    assert status_code(exchange(port, upgrade_request(port, "/ws", origin="https://evil.example",
+                                                      subprotocol=None))) == 403
+    own_page = exchange(port, upgrade_request(port, "/ws", origin=f"http://localhost:{port}", subprotocol=None),
+                        timeout=2)
+    assert status_code(own_page) == 101
+    values = page_status_on_diagnostics(stack["domain"], lambda v: int(v.get("refused_origin", 0)) >= 1)
+    assert int(values["refused_host"]) >= 1 and int(values["refused_capacity"]) == 0
+    assert "open_connections" in values and "idle_closed" in values and "protocol_errors" in values
+    log = Processes.output(stack["page"])
+    assert "evil.example" in log and "Traceback" not in log   # the first refusal, with its reason
 
 
 class HeadlessChromium:

@@ -9,7 +9,7 @@ from websockets.client import ClientProtocol
 from websockets.uri import parse_uri
 
 from fault_monitor.dashboards import foxglove_protocol as fp
-from fault_monitor.dashboards.foxglove_server import binary_frame_header
+from fault_monitor.dashboards.fanout import binary_frame_header
 from fault_monitor.ros.msg_types import message_definition
 
 
@@ -49,13 +49,6 @@ def test_hand_built_binary_frames_parse_as_rfc6455_frames(length):
     client.receive_data(binary_frame_header(len(payload)) + payload)
     [event] = client.events_received()
     assert isinstance(event, Frame) and event.opcode is Opcode.BINARY and event.fin and event.data == payload
-
-
-def test_offered_subprotocols_are_read_from_every_header_line():
-    head = (b"GET / HTTP/1.1\r\nHost: x\r\nsec-websocket-protocol: foxglove.sdk.v1 , foxglove.websocket.v1\r\n"
-            b"Sec-WebSocket-Protocol: other\r\n\r\n")
-    assert fp.offered_subprotocols(head) == ["foxglove.sdk.v1", "foxglove.websocket.v1", "other"]
-    assert fp.offered_subprotocols(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n") == []
 
 
 def test_subscribe_and_unsubscribe(session):

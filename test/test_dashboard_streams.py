@@ -9,9 +9,9 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from fault_monitor.dashboards.ros_topics import TopicForwarder, counters_status, resolve_type, subscription_qos
+from fault_monitor.dashboards.ros_topics import counters_status, resolve_type, subscription_qos
 from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, KNOWN_TYPES, NEVER_DECIMATED, Decimator, StreamPlan,
-                                             StreamPlanError, has_leading_header, header_stamp_ns)
+                                             StreamPlanError, TopicSource, has_leading_header, header_stamp_ns)
 from fault_monitor.ros.stamps import to_time
 from fault_monitor.ros.msg_types import message_definition
 
@@ -101,27 +101,31 @@ def test_topic_type_comes_from_the_graph_then_from_the_project():
     assert name == "std_msgs/msg/String" and "several types" in warning
 
 
-def test_forwarder_passes_raw_bytes_and_decimates_on_header_time():
-    sent = []
-    clock = iter(range(10**9, 2 * 10**9, 7))
-    forwarder = TopicForwarder(lambda *a: sent.append(a), 3, Decimator.for_rate(100.0), stamped=True,
-                               clock=lambda: next(clock))
+def batches(*parts: list[tuple[bytes, int]]):
+    """A take_all that returns these batches in turn, then nothing."""
+    queue = list(parts)
+    return lambda: queue.pop(0) if queue else []
+
+
+def test_source_passes_raw_bytes_with_their_receive_times_and_decimates_on_header_time():
     messages = [joint_state_cdr(T0 + k * MS, k) for k in range(50)]
-    for cdr in messages:
-        forwarder.on_message(cdr)
-    assert forwarder.received == 50
-    assert [payload for _, _, payload in sent] == messages[::10]  # the very bytes rclpy delivered
-    assert all(channel == 3 for channel, _, _ in sent)
+    received = [10**9 + 7 * k for k in range(50)]
+    source = TopicSource(batches(list(zip(messages[:30], received[:30])), list(zip(messages[30:], received[30:]))),
+                         Decimator.for_rate(100.0), stamped=True)
+    taken = source.take() + source.take() + source.take()
+    assert source.received == 50
+    assert [payload for _, payload in taken] == messages[::10]  # the very bytes rclpy delivered
+    assert [t for t, _ in taken] == received[::10]              # stamped with rmw's receive time
 
 
-def test_forwarder_without_header_decimates_on_receive_time():
-    sent = []
-    times = iter([0, 4 * MS, 11 * MS, 12 * MS, 25 * MS])
-    forwarder = TopicForwarder(lambda *a: sent.append(a), 1, Decimator.for_rate(100.0), stamped=False,
-                               clock=lambda: next(times))
-    for _ in range(5):
-        forwarder.on_message(serialize_message(String(data="x")))
-    assert [t for _, t, _ in sent] == [0, 11 * MS, 25 * MS]
+def test_source_without_header_decimates_on_receive_time_from_rmw_or_else_the_clock():
+    data = serialize_message(String(data="x"))
+    times = [1, 4 * MS, 11 * MS, 12 * MS, 25 * MS]
+    source = TopicSource(batches([(data, t) for t in times]), Decimator.for_rate(100.0), stamped=False)
+    assert [t for t, _ in source.take()] == [1, 11 * MS, 25 * MS]
+    clock = iter(times)   # an rmw that gives no receive time (0): the bridge's clock instead
+    source = TopicSource(batches([(data, 0)] * 5), Decimator.for_rate(100.0), stamped=False, clock=lambda: next(clock))
+    assert [t for t, _ in source.take()] == [1, 11 * MS, 25 * MS]
 
 
 def test_counters_status_warns_while_problems_grow():

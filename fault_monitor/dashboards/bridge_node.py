@@ -12,28 +12,25 @@ is read best-effort and can be thinned for plots (decimate_hz); /fault_label,
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
+from fault_monitor.dashboards.access import ACCESS_PARAMETERS, VIEWER_ORIGINS, AccessPolicy, string_list
 from fault_monitor.dashboards.foxglove_server import DEFAULT_CLIENT_BUFFER, FoxgloveServer
-from fault_monitor.dashboards.ros_topics import (TopicForwarder, counters_status, publish_status, resolve_type,
-                                        subscription_qos)
+from fault_monitor.dashboards.incidents import COUNTERS as INCIDENT_COUNTERS
+from fault_monitor.dashboards.ros_topics import (RawReader, StreamNode, counters_status, publish_status,
+                                                 resolve_type, subscription_qos)
 from fault_monitor.dashboards.event_loop import lower_priority
 from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
-                                             StreamPlanError, has_leading_header)
+                                             StreamPlanError, TopicSource, has_leading_header)
 from fault_monitor.ros.msg_types import MessageTypeError, message_class, message_definition
 from fault_monitor.ros.run import StartupError, run_node
 from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
                                       positive)
 
 
-def _topic_list(value: object) -> str | None:
-    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-        return f"must be a list of topic names, got {value!r}"
-    return None
-
+_topic_list = string_list("topic names")
 
 PARAMETERS = [
     ParamSpec("port", 8765, "TCP port on 127.0.0.1 (0: any free port, logged)", in_range(0, 65535), read_only=True),
@@ -42,6 +39,11 @@ PARAMETERS = [
               "decimate_hz (never /fault_label, /diagnostics, /fault_truth)", _topic_list, read_only=True),
     ParamSpec("decimate_hz", 0.0, "at most this many messages per second of header time on each of "
               "decimate_topics (0: forward every message)", non_negative, read_only=True),
+    ParamSpec("allowed_origins", list(VIEWER_ORIGINS), "origins of web pages besides those of allowed_hosts that "
+              "may connect (the Foxglove and Lichtblick web apps; file:// is what their desktop apps send). A "
+              "browser's request from any other page gets 403; requests without Origin (no browser) are served",
+              string_list("origins such as https://app.foxglove.dev"), read_only=True),
+    *ACCESS_PARAMETERS,
     ParamSpec("serve_sdk_clients", True, "serve foxglove.sdk.v1 clients through foxglove-sdk (false: this node "
               "serves them itself, same wire protocol)", read_only=True),
     ParamSpec("server_name", "fault_monitor", "name shown by Foxglove", read_only=True),
@@ -70,16 +72,19 @@ class DashboardBridgeNode(Node):
                                          float(values["decimate_hz"]))
         except StreamPlanError as exc:
             raise StartupError(str(exc)) from None
+        policy = AccessPolicy(values["allowed_hosts"], values["allowed_origins"], int(values["max_connections"]))
         self.server = FoxgloveServer(str(values["server_name"]), int(values["port"]), self.get_logger(),
-                                     serve_sdk=bool(values["serve_sdk_clients"]),
+                                     serve_sdk=bool(values["serve_sdk_clients"]), policy=policy,
                                      max_client_buffer=int(float(values["max_client_buffer_mb"]) * 2**20))
+        self.streams = StreamNode(self)
         try:
             self.server.start()
         except OSError as exc:
             raise StartupError(f"cannot listen on 127.0.0.1:{values['port']}: {exc.strerror or exc}") from None
         self._advertised: dict[str, tuple[int, str]] = {}      # topic -> (channel id, type)
-        self._ros_subscriptions: dict[str, object] = {}
-        self._forwarders: dict[str, TopicForwarder] = {}
+        self._readers: dict[str, RawReader] = {}
+        self._past_overflows = 0    # of readers dropped since
+        self._stamped: dict[str, bool] = {}
         self._warned: set[str] = set()
         self._reported: dict = {}
         self.create_timer(float(values["discovery_period"]), self._on_discovery)
@@ -126,41 +131,46 @@ class DashboardBridgeNode(Node):
             return
         channel_id = self.server.add_channel(topic, type_name, definition)
         self._advertised[topic] = (channel_id, type_name)
-        self._forwarders[topic] = TopicForwarder(self.server.publish, channel_id, self.plan.decimator_for(topic),
-                                                 stamped=has_leading_header(definition))
+        self._stamped[topic] = has_leading_header(definition)
 
     def _refresh_subscription(self, topic: str, viewers: int) -> None:
         if topic not in self._advertised:
             return
-        if viewers and topic not in self._ros_subscriptions:
+        if viewers and topic not in self._readers:
             qos = subscription_qos(self.get_publishers_info_by_topic(topic), best_effort=topic in self.plan.decimated)
             if qos is None:
                 return  # nobody publishes it yet: the QoS to match is unknown
-            type_name = self._advertised[topic][1]
-            self._ros_subscriptions[topic] = self.create_subscription(
-                message_class(type_name), topic, self._forwarders[topic].on_message, qos, raw=True)
+            channel_id, type_name = self._advertised[topic]
+            reader = self._readers[topic] = self.streams.subscribe(message_class(type_name), topic, qos)
+            source = TopicSource(reader.take_all, self.plan.decimator_for(topic), self._stamped[topic])
+            self.server.attach_source(channel_id, source.take)
             self.get_logger().info(f"subscribed to {topic} ({viewers} viewer(s); {qos.reliability.name.lower()}, "
                                    f"{qos.durability.name.lower()})")
-        elif not viewers and topic in self._ros_subscriptions:
+        elif not viewers and topic in self._readers:
             self._drop_subscription(topic)
             self.get_logger().info(f"unsubscribed from {topic} (no viewers)")
 
     def _drop_subscription(self, topic: str) -> None:
-        subscription = self._ros_subscriptions.pop(topic, None)
-        if subscription is not None:
-            self.destroy_subscription(subscription)
+        reader = self._readers.pop(topic, None)
+        if reader is not None:
+            self.server.detach_source(self._advertised[topic][0])
+            self._past_overflows += reader.full_takes
+            self.streams.unsubscribe(reader)  # rclpy defers it while the loop is taking from it
 
     def _on_diagnostics(self) -> None:
-        counters = asdict(self.server.stats) | {"port": self.server.port,
-                                                "subscribed_topics": " ".join(sorted(self._ros_subscriptions))}
+        counters = self.server.counters() | {
+            "port": self.server.port, "subscribed_topics": " ".join(sorted(self._readers)),
+            "reader_overflows": self._past_overflows + sum(r.full_takes for r in self._readers.values())}
         stats = self.server.stats
-        status = counters_status(f"{self.get_name()}: clients", counters, self._reported, ("problems", "dropped"),
+        warn_on = ("problems", "dropped", "reader_overflows", "forwarding_errors", *INCIDENT_COUNTERS)
+        status = counters_status(f"{self.get_name()}: clients", counters, self._reported, warn_on,
                                  f"{stats.clients} Foxglove client(s) ({stats.sdk_clients} foxglove.sdk.v1)")
         self._reported = counters
         publish_status(self, self.diagnostics_pub, status)
 
     def stop(self) -> None:
         self.server.stop()
+        self.streams.destroy()
 
 
 def main(argv: list[str] | None = None) -> int:

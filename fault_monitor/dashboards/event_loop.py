@@ -67,6 +67,52 @@ class LoopThread:
             self.loop.close()
 
 
+class Periodic:
+    """Calls `fn` every `period_s` on `loop` while started; start/stop on the loop's thread only.
+
+    Ticks that the loop missed (a busy machine) are skipped, not made up in a burst. An
+    exception in `fn` is counted (`errors`) and the ticks go on; `on_error` hears of each
+    distinct one once, so an error that repeats every tick cannot flood the log."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, period_s: float, fn: Callable[[], object],
+                 on_error: Callable[[Exception], object]) -> None:
+        self.loop = loop
+        self.period_s = period_s
+        self.fn = fn
+        self.on_error = on_error
+        self._handle: asyncio.TimerHandle | None = None
+        self._next = 0.0
+        self.errors = 0
+        self._reported: set[str] = set()
+
+    @property
+    def running(self) -> bool:
+        return self._handle is not None
+
+    def start(self) -> None:
+        if self._handle is None:
+            self._next = self.loop.time() + self.period_s
+            self._handle = self.loop.call_at(self._next, self._tick)
+
+    def stop(self) -> None:
+        if self._handle is not None:
+            self._handle.cancel()
+            self._handle = None
+
+    def _tick(self) -> None:
+        now = self.loop.time()
+        self._next = max(self._next + self.period_s, now + self.period_s / 2)
+        self._handle = self.loop.call_at(self._next, self._tick)
+        try:
+            self.fn()
+        except Exception as exc:  # noqa: BLE001 - one bad tick must not stop the next
+            self.errors += 1
+            text = f"{type(exc).__name__}: {exc}"
+            if text not in self._reported and len(self._reported) < 100:
+                self._reported.add(text)
+                self.on_error(exc)
+
+
 def lower_priority(niceness: int) -> int:
     """Nice every thread of this process (DDS's, the loop's, foxglove-sdk's) to at least
     `niceness`, so a viewer never takes CPU from the monitor on a busy machine.

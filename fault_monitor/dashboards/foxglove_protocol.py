@@ -40,7 +40,7 @@ CAPABILITY_OF_OP = {
 }
 CAPABILITY_OF_BINARY_OPCODE = {1: "clientPublish", 2: "services"}
 
-_MESSAGE_DATA_HEADER = struct.Struct("<BIQ")  # opcode, subscription id, receive time (ns)
+MESSAGE_DATA_HEADER = struct.Struct("<BIQ")  # opcode, subscription id, receive time (ns)
 
 
 class StatusLevel(IntEnum):
@@ -87,15 +87,15 @@ def status(level: StatusLevel, message: str) -> str:
 
 def message_data(subscription_id: int, receive_time_ns: int, payload: bytes) -> bytes:
     """Binary Message Data frame: opcode 0x01, uint32 subscription id, uint64 time, payload."""
-    return _MESSAGE_DATA_HEADER.pack(ServerOpcode.MESSAGE_DATA, subscription_id, receive_time_ns) + payload
+    return MESSAGE_DATA_HEADER.pack(ServerOpcode.MESSAGE_DATA, subscription_id, receive_time_ns) + payload
 
 
 def parse_message_data(frame: bytes) -> tuple[int, int, bytes]:
     """Inverse of message_data (for clients and tests): (subscription id, time ns, payload)."""
-    if len(frame) < _MESSAGE_DATA_HEADER.size or frame[0] != ServerOpcode.MESSAGE_DATA:
+    if len(frame) < MESSAGE_DATA_HEADER.size or frame[0] != ServerOpcode.MESSAGE_DATA:
         raise ValueError("not a Message Data frame")
-    _, subscription_id, time_ns = _MESSAGE_DATA_HEADER.unpack_from(frame)
-    return subscription_id, time_ns, frame[_MESSAGE_DATA_HEADER.size:]
+    _, subscription_id, time_ns = MESSAGE_DATA_HEADER.unpack_from(frame)
+    return subscription_id, time_ns, frame[MESSAGE_DATA_HEADER.size:]
 
 
 @dataclass
@@ -225,13 +225,3 @@ class ClientSession:
             del self._subscription_of[channel_id]
             outcome.unsubscribed.append(channel_id)
         return outcome
-
-
-def offered_subprotocols(request_head: bytes) -> list[str]:
-    """Subprotocols a client offers in its HTTP upgrade request (Sec-WebSocket-Protocol)."""
-    offered: list[str] = []
-    for line in request_head.decode("latin-1").split("\r\n")[1:]:
-        name, sep, value = line.partition(":")
-        if sep and name.strip().lower() == "sec-websocket-protocol":
-            offered.extend(v.strip() for v in value.split(",") if v.strip())
-    return offered

@@ -1,58 +1,53 @@
-"""The bridge's Foxglove WebSocket server: one port, both subprotocol names.
+"""The bridge's Foxglove WebSocket server: one port, both subprotocol names, every request checked first.
 
 foxglove-sdk 0.30's server only completes handshakes that offer `foxglove.sdk.v1`
 (rust/foxglove/src/websocket/handshake.rs answers anything else with HTTP 400, and the
 name is not configurable), while Lichtblick and older Foxglove releases offer only
-`foxglove.websocket.v1`. So a small router owns the public port and reads each client's
-upgrade request:
+`foxglove.websocket.v1`. So a small router owns the public port, reads each client's
+request and checks it (access.AccessPolicy: Host, Origin, max_connections; refusals are
+counted and logged sparingly by incidents.IncidentLog), then:
 
   offers foxglove.sdk.v1          -> the bytes are spliced, untouched, to foxglove-sdk's
-                                     own server on an internal 127.0.0.1 port;
-  offers foxglove.websocket.v1    -> served here: websockets' sans-I/O protocol for the
-                                     RFC 6455 framing, dashboard_protocol for the
-                                     Foxglove messages;
+                                     own server on an internal TLS port (foxglove_sdk);
+  offers foxglove.websocket.v1    -> served here (foxglove_v1: websockets' sans-I/O protocol
+                                     for RFC 6455, foxglove_protocol for the messages);
   anything else                   -> a 400 that names the subprotocols to offer.
 
-Messages reach the v1 clients through one flush per FLUSH_DELAY_S: the ROS thread
-appends (channel, time, CDR) to an outbox and the loop writes each client's frames with a
-single write, so ten clients on two 1 kHz topics cost a few hundred writes a second, not
-twenty thousand. A client whose socket buffer passes `max_client_buffer` bytes is too
-slow: its data messages are dropped (counted, and it is told once) until it drains;
-control messages always go through.
+Data is pulled, not pushed: the bridge attaches a source per channel (streams.TopicSource),
+and while any is attached the loop takes every source's new messages each PUMP_PERIOD_S,
+logs them to foxglove-sdk's channels and frames them once per group of v1 clients that
+number their subscriptions alike (fanout). Nothing runs per message in the ROS executor,
+and ten clients on two 1 kHz topics cost a few hundred writes a second, not twenty thousand.
+`publish` (any thread) adds single messages to the next batch.
 """
 
 from __future__ import annotations
 
 import asyncio
-import struct
+import http
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
-
-from websockets.frames import Frame, Opcode
-from websockets.protocol import State
-from websockets.server import ServerProtocol
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from operator import itemgetter
 
 from fault_monitor.dashboards import foxglove_protocol as fp
-from fault_monitor.dashboards.event_loop import Log, LoopThread
+from fault_monitor.dashboards.access import AccessPolicy, Refusal, RequestHead, refusal_response
+from fault_monitor.dashboards.event_loop import Log, LoopThread, Periodic
+from fault_monitor.dashboards.fanout import Batch, Group, deliver, group_clients
+from fault_monitor.dashboards.foxglove_sdk import SdkSide
+from fault_monitor.dashboards.foxglove_v1 import REFUSAL_DRAIN_S, V1Connection, serve_v1
+from fault_monitor.dashboards.incidents import SUMMARY_PERIOD_S, ConnectionGate, IncidentLog
 
-FLUSH_DELAY_S = 0.005
+PUMP_PERIOD_S = 0.01
 HANDSHAKE_TIMEOUT_S = 10.0
 MAX_REQUEST_HEAD = 16 * 1024
-MAX_CLIENT_MESSAGE = 1 << 20          # a Foxglove client sends small JSON; anything bigger is abuse
 DEFAULT_CLIENT_BUFFER = 8 << 20
 PROBLEMS_LOGGED_PER_CLIENT = 10       # then one line per 100, so garbage cannot flood the log
-READ_CHUNK = 1 << 16
-
-
-def binary_frame_header(length: int) -> bytes:
-    """RFC 6455 header of an unmasked, unfragmented binary frame (server to client)."""
-    if length < 126:
-        return struct.pack("!BB", 0x82, length)
-    if length < 1 << 16:
-        return struct.pack("!BBH", 0x82, 126, length)
-    return struct.pack("!BBQ", 0x82, 127, length)
+Source = Callable[[], list[tuple[int, bytes]]]   # new messages: [(receive time ns, CDR)]
+NOT_HTTP = Refusal(http.HTTPStatus.BAD_REQUEST, "request", "not an HTTP/1.1 request (this server speaks plain ws://, "
+                   "no TLS)")
 
 
 @dataclass
@@ -60,204 +55,54 @@ class ServerStats:
     clients: int = 0              # connected now (both subprotocols)
     clients_total: int = 0        # ever connected
     sdk_clients: int = 0          # connected now through foxglove-sdk
-    problems: int = 0             # bad client messages and failed handshakes
-    dropped: int = 0              # data messages not sent to a slow client
+    problems: int = 0             # bad messages from connected clients
+    dropped: int = 0              # data messages a slow client never got (a newer one of its topic did)
     sent: int = 0                 # data messages sent to v1 clients
 
 
-class _SdkSide:
-    """foxglove-sdk's server on an internal port, for clients that speak foxglove.sdk.v1."""
-
-    def __init__(self, name: str, log: Log) -> None:
-        import foxglove
-
-        self._foxglove = foxglove
-        self._log = log
-        self._lock = threading.Lock()
-        self.subscribers: dict[str, int] = {}
-        self.channels: dict[int, object] = {}
-        self.context = foxglove.Context()
-        self.server = foxglove.start_server(name=name, host="127.0.0.1", port=0, context=self.context,
-                                            server_listener=self)
-
-    @property
-    def port(self) -> int:
-        return int(self.server.port)
-
-    # ServerListener protocol (called from the SDK's threads)
-    def on_subscribe(self, client, channel) -> None:
-        with self._lock:
-            self.subscribers[channel.topic] = self.subscribers.get(channel.topic, 0) + 1
-
-    def on_unsubscribe(self, client, channel) -> None:
-        with self._lock:
-            self.subscribers[channel.topic] = max(0, self.subscribers.get(channel.topic, 0) - 1)
-
-    def demand(self) -> dict[str, int]:
-        with self._lock:
-            return {t: n for t, n in self.subscribers.items() if n}
-
-    def add(self, channel: fp.Channel) -> None:
-        schema = self._foxglove.Schema(name=channel.schema_name, encoding=fp.SCHEMA_ENCODING,
-                                       data=channel.schema.encode())
-        self.channels[channel.id] = self._foxglove.Channel(channel.topic, message_encoding=fp.MESSAGE_ENCODING,
-                                                           schema=schema, context=self.context)
-
-    def remove(self, channel_id: int) -> None:
-        sdk_channel = self.channels.pop(channel_id, None)
-        if sdk_channel is not None:
-            sdk_channel.close()
-
-    def publish(self, channel_id: int, topic: str, receive_ns: int, payload: bytes) -> None:
-        if self.subscribers.get(topic):
-            sdk_channel = self.channels.get(channel_id)
-            if sdk_channel is not None:
-                sdk_channel.log(payload, log_time=receive_ns)
-
-    def stop(self) -> None:
-        self.server.stop()
-
-
-class _V1Client:
-    """One foxglove.websocket.v1 connection (runs on the server's loop)."""
-
-    def __init__(self, server: "FoxgloveServer", protocol: ServerProtocol, reader: asyncio.StreamReader,
-                 writer: asyncio.StreamWriter, peer: str) -> None:
-        self.server = server
-        self.protocol = protocol
-        self.reader = reader
-        self.writer = writer
-        self.peer = peer
-        self.session = fp.ClientSession(server.channel_known)
-        self.advertised: set[int] = set()
-        self.pending: list[bytes] = []      # frame headers and Message Data, alternating
-        self.pending_messages = 0
-        self.dropping = False
-        self._fragments: list[bytes] = []
-        self._fragment_opcode: Opcode | None = None
-
-    @property
-    def is_open(self) -> bool:
-        return self.protocol.state is State.OPEN and not self.writer.is_closing()
-
-    def write_protocol_output(self) -> None:
-        for data in self.protocol.data_to_send():
-            if data:
-                self.writer.write(data)
-            elif self.writer.can_write_eof():
-                self.writer.write_eof()
-
-    def send_text(self, text: str) -> None:
-        if self.is_open:
-            self.protocol.send_text(text.encode())
-            self.write_protocol_output()
-
-    def advertise(self, channels: list[fp.Channel]) -> None:
-        fresh = [c for c in channels if c.id not in self.advertised]
-        if fresh:
-            self.advertised.update(c.id for c in fresh)
-            self.send_text(fp.advertise(fresh))
-
-    def flush_data(self) -> None:
-        """Write the frames queued by the last flush in one go, unless the client is too slow."""
-        frames, count, self.pending, self.pending_messages = self.pending, self.pending_messages, [], 0
-        if not frames or not self.is_open:
-            return
-        if self.writer.transport.get_write_buffer_size() > self.server.max_client_buffer:
-            self.server.stats.dropped += count
-            if not self.dropping:
-                self.dropping = True
-                self.server.log.warning(f"foxglove client {self.peer}: too slow, dropping messages until it "
-                                        "catches up")
-                self.send_text(fp.status(fp.StatusLevel.WARNING, "server: you are not keeping up; messages are "
-                                         "being dropped"))
-            return
-        self.dropping = False
-        self.server.stats.sent += count
-        self.writer.write(b"".join(frames))
-
-    async def run(self) -> None:
-        while True:
-            try:
-                data = await self.reader.read(READ_CHUNK)
-            except (ConnectionError, OSError):
-                data = b""
-            if data:
-                self.protocol.receive_data(data)
-            else:
-                self.protocol.receive_eof()
-            for event in self.protocol.events_received():
-                if isinstance(event, Frame):
-                    self._on_frame(event)
-            self.write_protocol_output()
-            if not data or self.protocol.state is State.CLOSED:
-                return
-            if self.protocol.parser_exc is not None:  # protocol error: close frame is on its way
-                self.server.note_problem(self, f"WebSocket protocol error: {self.protocol.parser_exc}")
-                return
-
-    def _on_frame(self, frame: Frame) -> None:
-        if frame.opcode in (Opcode.TEXT, Opcode.BINARY):
-            self._fragment_opcode, self._fragments = frame.opcode, [frame.data]
-        elif frame.opcode is Opcode.CONT and self._fragment_opcode is not None:
-            self._fragments.append(frame.data)
-        else:
-            return  # ping, pong, close: the sans-I/O protocol answers those itself
-        if sum(len(f) for f in self._fragments) > MAX_CLIENT_MESSAGE:
-            self.server.note_problem(self, f"message over {MAX_CLIENT_MESSAGE} bytes")
-            self.protocol.fail(1009, "message too big")
-            self._fragment_opcode, self._fragments = None, []
-            return
-        if not frame.fin:
-            return
-        data, opcode = b"".join(self._fragments), self._fragment_opcode
-        self._fragment_opcode, self._fragments = None, []
-        if opcode is Opcode.TEXT:
-            try:
-                outcome = self.session.handle_text(data.decode("utf-8"))
-            except UnicodeDecodeError:
-                outcome = fp.Outcome().reject(fp.StatusLevel.ERROR, "text message is not UTF-8")
-                self.session.problem_count += 1
-        else:
-            outcome = self.session.handle_binary(data)
-        self.server.apply(self, outcome)
-
-
 class FoxgloveServer:
-    """Serves channels to Foxglove clients; `add_channel`, `publish`, `demand` are thread-safe."""
+    """Serves channels to Foxglove clients; `add_channel`, `attach_source`, `publish`, `demand` are thread-safe."""
 
     def __init__(self, name: str, port: int, log: Log, serve_sdk: bool = True,
-                 max_client_buffer: int = DEFAULT_CLIENT_BUFFER) -> None:
+                 max_client_buffer: int = DEFAULT_CLIENT_BUFFER, policy: AccessPolicy | None = None,
+                 handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S, incident_period_s: float = SUMMARY_PERIOD_S) -> None:
         self.name = name
         self.requested_port = port
         self.log = log
         self.serve_sdk = serve_sdk
         self.max_client_buffer = max_client_buffer
+        self.policy = policy or AccessPolicy()
+        self.handshake_timeout_s = handshake_timeout_s
         self.stats = ServerStats()
         self.session_id = str(time.time_ns())
         self._runtime = LoopThread("foxglove_server")
+        self.incidents = IncidentLog(log, "Foxglove WebSocket", incident_period_s, self._runtime.loop.call_later)
+        self._gate = ConnectionGate(self.policy.max_connections)
         self._server: asyncio.base_events.Server | None = None
-        self._sdk: _SdkSide | None = None
+        self._sdk: SdkSide | None = None
         self._lock = threading.Lock()
         self._channels: dict[int, fp.Channel] = {}
         self._next_channel_id = 1
-        self._clients: set[_V1Client] = set()
-        self._subscribers: dict[int, list[tuple[_V1Client, int]]] = {}   # channel -> (client, subscription)
+        self._clients: set[V1Connection] = set()
+        self._groups: list[Group] = []
         self._v1_demand: dict[str, int] = {}
+        self._sources: dict[int, Source] = {}
         self._outbox: deque[tuple[int, int, bytes]] = deque()
-        self._flush_pending = False
+        self._one_pump_armed = False
+        self._pump = Periodic(self._runtime.loop, PUMP_PERIOD_S, self._take_and_send, self._pump_failed)
         self.port = 0
 
     # -- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
         """Bind 127.0.0.1:port (0: any free port; see .port). Raises OSError if it is taken."""
+        self._runtime.start()
         if self.serve_sdk:
             try:
-                self._sdk = _SdkSide(self.name, self.log)
+                self._sdk = SdkSide(self.name, self.log, lambda text: self._runtime.call(self.incidents.note, "direct",
+                                                                                         text))
             except Exception as exc:  # the v1 side serves sdk.v1 clients too: degrade, don't die
                 self.log.warning(f"foxglove-sdk server failed to start ({type(exc).__name__}: {exc}); "
                                  "serving foxglove.sdk.v1 clients with the built-in implementation")
-        self._runtime.start()
         try:
             self._server = self._runtime.run(lambda: asyncio.start_server(
                 self._on_connection, "127.0.0.1", self.requested_port, limit=MAX_REQUEST_HEAD))
@@ -269,6 +114,7 @@ class FoxgloveServer:
     def stop(self) -> None:
         if self._server is not None:
             async def shutdown() -> None:
+                self._pump.stop()
                 self._server.close()
                 for client in list(self._clients):
                     if client.is_open:
@@ -302,6 +148,7 @@ class FoxgloveServer:
             channel = self._channels.pop(channel_id, None)
         if channel is None:
             return
+        self.detach_source(channel_id)
         if self._sdk is not None:
             self._sdk.remove(channel_id)
         self._runtime.call(self._unadvertise_to_all, channel)
@@ -309,19 +156,24 @@ class FoxgloveServer:
     def channel_known(self, channel_id: int) -> bool:
         return channel_id in self._channels
 
+    def attach_source(self, channel_id: int, source: Source) -> None:
+        """From now on take the channel's messages from `source()` (called on the server's loop)."""
+        self._runtime.call(self._set_source, channel_id, source)
+
+    def detach_source(self, channel_id: int) -> None:
+        self._runtime.call(self._set_source, channel_id, None)
+
     def publish(self, channel_id: int, receive_ns: int, payload: bytes) -> None:
-        """Forward one CDR message; cheap when nobody follows the channel."""
+        """Forward one CDR message with the next batch."""
         channel = self._channels.get(channel_id)
         if channel is None:
             return
-        if self._sdk is not None:
-            self._sdk.publish(channel_id, channel.topic, receive_ns, payload)
-        if channel_id not in self._subscribers:
-            return
+        if self._sdk is not None and self._sdk.wants(channel.topic):
+            self._sdk.publish(channel_id, [(receive_ns, payload)])
         self._outbox.append((channel_id, receive_ns, payload))
-        if not self._flush_pending:
-            self._flush_pending = True
-            self._runtime.call(self._arm_flush)
+        if not self._one_pump_armed:
+            self._one_pump_armed = True
+            self._runtime.call(self._runtime.loop.call_later, PUMP_PERIOD_S, self._pump_once)
 
     def demand(self) -> dict[str, int]:
         """Subscribers per topic over both kinds of client."""
@@ -332,31 +184,52 @@ class FoxgloveServer:
                 demand[topic] = demand.get(topic, 0) + n
         return {t: n for t, n in demand.items() if n}
 
-    def sdk_clients(self) -> int:
-        return self.stats.sdk_clients
+    def counters(self) -> dict[str, int]:
+        """Clients, messages, problems and refused connections by reason, for /diagnostics."""
+        return asdict(self.stats) | {"open_connections": self._gate.open, "forwarding_errors": self._pump.errors} \
+            | self.incidents.counters()
 
-    # -- loop side ----------------------------------------------------------------------
-    def _arm_flush(self) -> None:
-        self._runtime.loop.call_later(FLUSH_DELAY_S, self._flush)
+    # -- loop side: data ----------------------------------------------------------------
+    def _set_source(self, channel_id: int, source: Source | None) -> None:
+        if source is None:
+            self._sources.pop(channel_id, None)
+        else:
+            self._sources[channel_id] = source
+        if self._sources:
+            self._pump.start()
+        else:
+            self._pump.stop()
 
-    def _flush(self) -> None:
-        self._flush_pending = False
-        touched: set[_V1Client] = set()
-        outbox = self._outbox
-        while outbox:
-            channel_id, receive_ns, payload = outbox.popleft()
-            frames: dict[int, tuple[bytes, bytes]] = {}  # clients numbering alike share one frame
-            for client, subscription_id in self._subscribers.get(channel_id, ()):
-                frame = frames.get(subscription_id)
-                if frame is None:
-                    data = fp.message_data(subscription_id, receive_ns, payload)
-                    frame = frames[subscription_id] = (binary_frame_header(len(data)), data)
-                client.pending += frame
-                client.pending_messages += 1
-                touched.add(client)
-        for client in touched:
-            client.flush_data()
+    def _pump_once(self) -> None:
+        self._one_pump_armed = False
+        self._take_and_send()
 
+    def _take_and_send(self) -> None:
+        batch: Batch = []
+        while self._outbox:
+            batch.append(self._outbox.popleft())
+        sources_with_data = 0
+        for channel_id, source in list(self._sources.items()):
+            messages = source()
+            channel = self._channels.get(channel_id)
+            if not messages or channel is None:
+                continue
+            sources_with_data += 1
+            if self._sdk is not None and self._sdk.wants(channel.topic):
+                self._sdk.publish(channel_id, messages)
+            batch.extend((channel_id, receive_ns, payload) for receive_ns, payload in messages)
+        if sources_with_data > 1:
+            batch.sort(key=itemgetter(1))  # arrival order across topics
+        if batch and self._groups:
+            deliver(self._groups, batch)
+        for client in self._clients:
+            if client.held:
+                client.release_held()
+
+    def _pump_failed(self, exc: Exception) -> None:
+        self.log.error(f"forwarding failed: {type(exc).__name__}: {exc} (logged once; counted as forwarding_errors)")
+
+    # -- loop side: clients -------------------------------------------------------------
     def _advertise_to_all(self, channel: fp.Channel) -> None:
         for client in self._clients:
             client.advertise([channel])
@@ -369,9 +242,9 @@ class FoxgloveServer:
                     client.session.drop_channel(channel.id)
                     self._demand_changed(channel.topic, -1)
                 client.send_text(fp.unadvertise([channel.id]))
-        self._rebuild_subscribers()
+        self._groups = group_clients(self._clients)
 
-    def apply(self, client: _V1Client, outcome: fp.Outcome) -> None:
+    def apply(self, client: V1Connection, outcome: fp.Outcome) -> None:
         for text in outcome.replies:
             client.send_text(text)
         for problem in outcome.problems:
@@ -382,9 +255,9 @@ class FoxgloveServer:
         for channel_id in outcome.unsubscribed:
             self._demand_changed(self._topic(channel_id), -1)
         if outcome.subscribed or outcome.unsubscribed:
-            self._rebuild_subscribers()
+            self._groups = group_clients(self._clients)
 
-    def note_problem(self, client: _V1Client, problem: str) -> None:
+    def note_problem(self, client: V1Connection, problem: str) -> None:
         self.stats.problems += 1
         n = client.session.problem_count
         if n <= PROBLEMS_LOGGED_PER_CLIENT or n % 100 == 0:
@@ -399,99 +272,71 @@ class FoxgloveServer:
         with self._lock:
             self._v1_demand[topic] = max(0, self._v1_demand.get(topic, 0) + delta)
 
-    def _rebuild_subscribers(self) -> None:
-        subscribers: dict[int, list[tuple[_V1Client, int]]] = {}
-        for client in self._clients:
-            for subscription_id, channel_id in client.session.subscriptions.items():
-                subscribers.setdefault(channel_id, []).append((client, subscription_id))
-        self._subscribers = subscribers  # one assignment: publish() reads it from the ROS thread
-
     # -- connections --------------------------------------------------------------------
     async def _on_connection(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         host, port = (writer.get_extra_info("peername") or ("?", 0))[:2]
         peer = f"{host}:{port}"
+        admitted = self._gate.enter()
         try:
-            head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), HANDSHAKE_TIMEOUT_S)
-        except (asyncio.TimeoutError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, ConnectionError,
-                OSError) as exc:
-            self.stats.problems += 1
-            self.log.warning(f"foxglove client {peer}: no complete HTTP upgrade request ({type(exc).__name__})")
-            writer.close()
-            return
-        try:
-            if self._sdk is not None and fp.SUBPROTOCOL_SDK in fp.offered_subprotocols(head):
-                await self._splice_to_sdk(head, reader, writer, peer)
+            head = await self._read_head(reader, peer)
+            if head is None:
+                return
+            request = RequestHead.parse(head)
+            refusal = self.policy.check(request.headers, admitted) if request is not None else NOT_HTTP
+            if refusal is not None:
+                self.incidents.note(refusal.reason, f"{peer}: {refusal.status.value} {refusal.text}")
+                writer.write(refusal_response(refusal))
+                await asyncio.wait_for(writer.drain(), REFUSAL_DRAIN_S)
+            elif self._sdk is not None and fp.SUBPROTOCOL_SDK in request.offered_subprotocols():
+                await self._serve_sdk(head, reader, writer, peer)
             else:
-                await self._serve_v1(head, reader, writer, peer)
+                await serve_v1(self, head, reader, writer, peer)
+        except (ConnectionError, asyncio.TimeoutError):
+            pass
         except Exception as exc:  # one client's failure must never take the server down
             self.stats.problems += 1
             self.log.error(f"foxglove client {peer}: connection failed: {type(exc).__name__}: {exc}")
         finally:
+            if admitted:
+                self._gate.leave()
             writer.close()
 
-    async def _serve_v1(self, head: bytes, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-                        peer: str) -> None:
-        protocol = ServerProtocol(subprotocols=[fp.SUBPROTOCOL_V1, fp.SUBPROTOCOL_SDK], max_size=MAX_CLIENT_MESSAGE)
-        protocol.receive_data(head)
-        requests = protocol.events_received()
-        if not requests:
-            self.stats.problems += 1
-            self.log.warning(f"foxglove client {peer}: not an HTTP request")
-            return
-        response = protocol.accept(requests[0])
-        protocol.send_response(response)
-        for data in protocol.data_to_send():
-            writer.write(data)
-        if response.status_code != 101:
-            self.stats.problems += 1
-            reason = (response.body or b"").decode(errors="replace").strip().splitlines()
-            self.log.warning(f"foxglove client {peer}: handshake refused ({response.status_code}: "
-                             f"{reason[0] if reason else response.reason_phrase})")
-            await writer.drain()
-            return
-        client = _V1Client(self, protocol, reader, writer, peer)
+    async def _read_head(self, reader: asyncio.StreamReader, peer: str) -> bytes | None:
+        try:
+            return await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), self.handshake_timeout_s)
+        except asyncio.LimitOverrunError:
+            self.incidents.note("request", f"{peer}: request head over {MAX_REQUEST_HEAD} bytes")
+        except (asyncio.TimeoutError, asyncio.IncompleteReadError, ConnectionError, OSError) as exc:
+            self.incidents.note("idle", f"{peer}: no complete request within {self.handshake_timeout_s:g} s "
+                                f"({type(exc).__name__})")
+        return None
+
+    def joined(self, client: V1Connection) -> list[fp.Channel]:
+        """A v1 client completed its handshake: count it; returns the channels to advertise to it."""
         self._clients.add(client)
         self.stats.clients += 1
         self.stats.clients_total += 1
-        self.log.info(f"foxglove client {peer} connected ({protocol.subprotocol})")
-        try:
-            client.send_text(fp.server_info(self.name, self.session_id))
-            with self._lock:
-                channels = list(self._channels.values())
-            client.advertise(channels)
-            await client.run()
-        finally:
-            self._clients.discard(client)
-            self.stats.clients -= 1
-            for channel_id in client.session.close():
-                self._demand_changed(self._topic(channel_id), -1)
-            self._rebuild_subscribers()
-            self.log.info(f"foxglove client {peer} disconnected")
+        self.log.info(f"foxglove client {client.peer} connected ({client.protocol.subprotocol})")
+        with self._lock:
+            return list(self._channels.values())
 
-    async def _splice_to_sdk(self, head: bytes, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-                             peer: str) -> None:
-        up_reader, up_writer = await asyncio.open_connection("127.0.0.1", self._sdk.port)
-        up_writer.write(head)
+    def left(self, client: V1Connection) -> None:
+        self._clients.discard(client)
+        self.stats.clients -= 1
+        for channel_id in client.session.close():
+            self._demand_changed(self._topic(channel_id), -1)
+        self._groups = group_clients(self._clients)
+        self.log.info(f"foxglove client {client.peer} disconnected")
+
+    async def _serve_sdk(self, head: bytes, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                         peer: str) -> None:
         self.stats.clients += 1
         self.stats.sdk_clients += 1
         self.stats.clients_total += 1
         self.log.info(f"foxglove client {peer} connected (foxglove.sdk.v1, served by foxglove-sdk)")
-        pumps = [asyncio.create_task(_pump(reader, up_writer)), asyncio.create_task(_pump(up_reader, writer))]
         try:
-            await asyncio.wait(pumps, return_when=asyncio.FIRST_COMPLETED)
+            await self._sdk.splice(head, reader, writer)
         finally:
-            for task in pumps:
-                task.cancel()
-            up_writer.close()
             self.stats.clients -= 1
             self.stats.sdk_clients -= 1
             self.log.info(f"foxglove client {peer} disconnected")
-
-
-async def _pump(source: asyncio.StreamReader, sink: asyncio.StreamWriter) -> None:
-    try:
-        while data := await source.read(READ_CHUNK):
-            sink.write(data)
-            await sink.drain()
-    except (ConnectionError, OSError):
-        pass

@@ -1,4 +1,4 @@
-"""ROS plumbing shared by the dashboards: topic types, subscription QoS, raw forwarding.
+"""ROS plumbing shared by the dashboards: topic types, subscription QoS, raw readers, status.
 
 Both dashboards subscribe only while someone watches (a Foxglove client subscribed, a
 page open), so without viewers they cost the robot nothing. A subscription is made once
@@ -9,12 +9,9 @@ which is the one combination compatible with all of them.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-from fault_monitor.dashboards.streams import Decimator, header_stamp_ns
 
 DEFAULT_DEPTH = 100
 
@@ -45,30 +42,64 @@ def resolve_type(topic: str, graph_types: list[str] | None, known: dict[str, str
     return known.get(topic), None
 
 
-class TopicForwarder:
-    """Hands each raw (CDR) message of one topic on, decimated on its header stamp if asked.
+class RawReader:
+    """A raw subscription that no executor serves: `take_all` returns what arrived since the last call.
 
-    `forward(channel_id, receive_time_ns, cdr)` is the server's publish; `stamped` says the
-    message begins with a std_msgs/Header (else decimation uses the receive time).
-    """
+    Its queue is the subscription's KEEP_LAST depth: a reader that is not taken from in time
+    loses the oldest messages, never grows (counted in `full_takes`: takes that found it full)."""
 
-    def __init__(self, forward: Callable[[int, int, bytes], None], channel_id: int, decimator: Decimator | None,
-                 stamped: bool, clock: Callable[[], int] = time.time_ns) -> None:
-        self.forward = forward
-        self.channel_id = channel_id
-        self.decimator = decimator
-        self.stamped = stamped
-        self.clock = clock
-        self.received = 0
+    def __init__(self, subscription) -> None:
+        self.subscription = subscription
+        self.depth = max(1, int(subscription.qos_profile.depth))
+        self.full_takes = 0
 
-    def on_message(self, data: bytes) -> None:
-        self.received += 1
-        now = self.clock()
-        if self.decimator is not None:
-            stamp = header_stamp_ns(data) if self.stamped else None
-            if not self.decimator.accept(now if stamp is None else stamp):
-                return
-        self.forward(self.channel_id, now, data)
+    def take_all(self) -> list[tuple[bytes, int]]:
+        """[(CDR bytes, receive time ns)], oldest first; [] once the subscription is destroyed."""
+        from rclpy.exceptions import InvalidHandle
+
+        handle, msg_type = self.subscription.handle, self.subscription.msg_type
+        out = []
+        try:
+            with handle:
+                while len(out) < self.depth:
+                    got = handle.take_message(msg_type, True)
+                    if got is None:
+                        break
+                    out.append((got[0], int(got[1].get("received_timestamp") or 0)))
+        except InvalidHandle:  # destroyed between the server's last look and now
+            return out
+        if len(out) >= self.depth:
+            self.full_takes += 1
+        return out
+
+
+class StreamNode:
+    """A second node, spun by no executor, for the subscriptions the servers read in batches.
+
+    An executor callback per message of a 1 kHz stream cost the dashboards as much again as
+    taking the same messages in batches from their event loop (measured: 12-14 % against 6 %
+    of a core for two 1 kHz topics). Its name is the parent's with `_streams` appended."""
+
+    def __init__(self, parent) -> None:
+        from rclpy.node import Node
+
+        name = f"{parent.get_name()}_streams"
+        self.node = Node(name, namespace=parent.get_namespace(), context=parent.context,
+                         cli_args=["--ros-args", "-r", f"__node:={name}"],  # not the parent's __node remap
+                         start_parameter_services=False, enable_rosout=False)
+
+    def subscribe(self, msg_type, topic: str, qos: QoSProfile) -> RawReader:
+        return RawReader(self.node.create_subscription(msg_type, topic, _taken_not_called, qos, raw=True))
+
+    def unsubscribe(self, reader: RawReader) -> None:
+        self.node.destroy_subscription(reader.subscription)
+
+    def destroy(self) -> None:
+        self.node.destroy_node()
+
+
+def _taken_not_called(_message: bytes) -> None:
+    """The callback rclpy requires; never called, as no executor spins the StreamNode."""
 
 
 def counters_status(name: str, counters: dict[str, int | float | str], previous: dict[str, int | float | str],

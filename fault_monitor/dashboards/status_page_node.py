@@ -15,8 +15,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from fault_monitor.dashboards.access import ACCESS_PARAMETERS, AccessPolicy
+from fault_monitor.dashboards.incidents import COUNTERS as INCIDENT_COUNTERS
 from fault_monitor.dashboards.status_page_server import StatusPageServer
-from fault_monitor.dashboards.ros_topics import counters_status, publish_status, subscription_qos
+from fault_monitor.dashboards.ros_topics import RawReader, StreamNode, counters_status, publish_status, subscription_qos
 from fault_monitor.dashboards.event_loop import lower_priority
 from fault_monitor.dashboards.live_status import LiveStatus, load_fusion
 from fault_monitor.dashboards.streams import StreamPlanError, normalize_topic
@@ -33,6 +35,10 @@ def _topic(value: object) -> str | None:
     return None
 
 
+# The page charts fused_rate_hz of the 1 kHz streams and takes their newest messages at that rate:
+# a short queue is enough, and the older samples never cost a Python call.
+STREAM_DEPTH = 8
+
 PARAMETERS = [
     ParamSpec("port", 8080, "TCP port on 127.0.0.1 (0: any free port, logged)", in_range(0, 65535), read_only=True),
     ParamSpec("label_topic", "/fault_label", "the monitor's labels", _topic, read_only=True),
@@ -44,6 +50,7 @@ PARAMETERS = [
     ParamSpec("model_info", "", "model metadata with the fusion coefficients (empty: the shipped "
               "models/dcnn.json, or Fusion() defaults before a model exists)", read_only=True),
     ParamSpec("history", 200, "label changes kept for the log", in_range(1, 100_000), read_only=True),
+    *ACCESS_PARAMETERS,
     ParamSpec("discovery_period", 0.5, "seconds between checks for publishers and open pages", positive,
               read_only=True),
     ParamSpec("niceness", 19, "CPU priority of this process, 0 (normal) .. 19 (lowest): a viewer must not slow "
@@ -69,10 +76,13 @@ class DashboardNode(Node):
         self.live = LiveStatus(fusion, fusion_joints, source, float(values["fused_rate_hz"]),
                                history=int(values["history"]))
         self.label_topic = normalize_topic(str(values["label_topic"]))
-        self.stream_topics = {normalize_topic(str(values["states_topic"])): self.live.on_joint_states,
-                              normalize_topic(str(values["commands_topic"])): self.live.on_joint_commands}
-        self.page = StatusPageServer(self.live, int(values["port"]), self.get_logger(),
-                                     update_period_s=1.0 / float(values["update_rate_hz"]))
+        self.stream_topics = (normalize_topic(str(values["states_topic"])),
+                              normalize_topic(str(values["commands_topic"])))
+        policy = AccessPolicy(values["allowed_hosts"], (), int(values["max_connections"]))
+        self.page = StatusPageServer(self.live, int(values["port"]), self.get_logger(), policy=policy,
+                                     update_period_s=1.0 / float(values["update_rate_hz"]),
+                                     sample_period_s=1.0 / float(values["fused_rate_hz"]))
+        self.streams = StreamNode(self)
         try:
             self.page.start()
         except OSError as exc:
@@ -80,7 +90,7 @@ class DashboardNode(Node):
         except FileNotFoundError as exc:
             raise StartupError(str(exc)) from None
         self._label_subscription = None
-        self._stream_subscriptions: dict[str, object] = {}
+        self._readers: dict[str, RawReader] = {}
         self._reported: dict = {}
         self.create_timer(float(values["discovery_period"]), self._on_discovery)
         if float(values["diagnostics_period"]) > 0:
@@ -98,27 +108,34 @@ class DashboardNode(Node):
                                                                     self.live.on_fault_label, qos)
                 self.get_logger().info(f"subscribed to {self.label_topic}")
         viewers = self.page.client_count()
-        for topic, callback in self.stream_topics.items():
-            if viewers and topic not in self._stream_subscriptions:
-                qos = subscription_qos(self.get_publishers_info_by_topic(topic), best_effort=True)
-                if qos is not None:
-                    self._stream_subscriptions[topic] = self.create_subscription(JointState, topic, callback, qos,
-                                                                                 raw=True)
-            elif not viewers and topic in self._stream_subscriptions:
-                self.destroy_subscription(self._stream_subscriptions.pop(topic))
+        if viewers and len(self._readers) < len(self.stream_topics):
+            for topic in self.stream_topics:
+                qos = subscription_qos(self.get_publishers_info_by_topic(topic), depth=STREAM_DEPTH, best_effort=True)
+                if qos is not None and topic not in self._readers:
+                    self._readers[topic] = self.streams.subscribe(JointState, topic, qos)
+            if len(self._readers) == len(self.stream_topics):
+                states, commands = (self._readers[t] for t in self.stream_topics)
+                self.page.attach_streams(states.take_all, commands.take_all)
+        elif not viewers and self._readers:
+            self.page.detach_streams()
+            for reader in self._readers.values():
+                self.streams.unsubscribe(reader)  # rclpy defers it while the loop is taking from it
+            self._readers.clear()
 
     def _on_diagnostics(self) -> None:
         sampler = self.live.sampler
-        counters = {"viewers": self.page.client_count(), "port": self.page.port, "problems": self.page.problems,
-                    "label_messages": self.live.label_messages, "fused_unusable": sampler.unusable,
-                    "fused_problem": sampler.problem or "", "fusion": self.live.fusion_info["source"]}
-        status = counters_status(f"{self.get_name()}: page", counters, self._reported, ("problems", "fused_unusable"),
+        counters = self.page.counters() | {
+            "port": self.page.port, "label_messages": self.live.label_messages, "fused_unusable": sampler.unusable,
+            "fused_problem": sampler.problem or "", "fusion": self.live.fusion_info["source"]}
+        warn_on = ("problems", "fused_unusable", "sampling_errors", "update_errors", *INCIDENT_COUNTERS)
+        status = counters_status(f"{self.get_name()}: page", counters, self._reported, warn_on,
                                  f"{counters['viewers']} viewer(s) on http://127.0.0.1:{self.page.port}/")
         self._reported = counters
         publish_status(self, self.diagnostics_pub, status)
 
     def stop(self) -> None:
         self.page.stop()
+        self.streams.destroy()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,6 +14,8 @@ that a dashboard must not miss, so `StreamPlan` refuses to decimate them.
 from __future__ import annotations
 
 import struct
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 FAULT_LABEL = "/fault_label"
@@ -99,6 +101,35 @@ class Decimator:
         self._last_bucket = bucket
         self.passed += 1
         return True
+
+
+class TopicSource:
+    """One forwarded topic as the bridge's server pulls it: the raw messages that arrived since
+    the last `take`, thinned on header time if asked (receive time for messages without a header).
+
+    `take_all()` returns [(CDR bytes, receive time ns or 0)] (ros_topics.RawReader.take_all);
+    `take()` returns [(receive time ns, CDR bytes)], the very bytes rclpy delivered."""
+
+    def __init__(self, take_all: Callable[[], list[tuple[bytes, int]]], decimator: Decimator | None, stamped: bool,
+                 clock: Callable[[], int] = time.time_ns) -> None:
+        self.take_all = take_all
+        self.decimator = decimator
+        self.stamped = stamped
+        self.clock = clock
+        self.received = 0
+
+    def take(self) -> list[tuple[int, bytes]]:
+        batch = self.take_all()
+        self.received += len(batch)
+        out = []
+        for data, received_ns in batch:
+            now = received_ns or self.clock()
+            if self.decimator is not None:
+                stamp = header_stamp_ns(data) if self.stamped else None
+                if not self.decimator.accept(now if stamp is None else stamp):
+                    continue
+            out.append((now, data))
+        return out
 
 
 def normalize_topic(name: str) -> str:

@@ -1,5 +1,5 @@
 // fault_monitor status page. Listens on ws://<this host>/ws; message types are documented in
-// fault_monitor/dashboard_status.py (hello, status, change, fused). No libraries, no build step.
+// fault_monitor/dashboards/live_status.py (hello, status, change, fused). No libraries, no build step.
 "use strict";
 
 const CONFIDENCE_WINDOW_S = 60;   // seconds of sensor time on the confidence chart
