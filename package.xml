@@ -12,12 +12,16 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
@@ -25,7 +29,9 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-websockets</exec_depend>
   <!-- Not in rosdep's default keys under these names; installed from PyPI (requirements.txt):
-       torch (python3-torch), pin (pinocchio), mcap, mcap-ros2-support, foxglove-sdk. -->
+       torch (python3-torch), pin (pinocchio), mcap, mcap-ros2-support, foxglove-sdk, rosbags,
+       onnx and onnxruntime (optional: inference falls back to torch); lz4 and ray are imported
+       only by the features that need them. -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-torch</exec_depend>
 

@@ -9,7 +9,8 @@ Each bag holds /joint_states, /joint_commands and /fault_truth exactly as the li
 epoch + k ms, and /fault_truth when a joint's label changes and at every full second
 (after that sample's JointStates). The epoch is fixed (SIM_EPOCH_NS) and the log time of
 every message is its stamp, so a scenario's bag is byte-identical on every run (of the
-same code: its version is in the bag's metadata). Regenerating the whole set also rewrites
+same code: its version is in the bag's metadata, with the scenario's payload_kg, which
+`replay` gives the residual model). Regenerating the whole set also rewrites
 the generated part of <out>/README.md (bag table, coverage, timelines).
 
 A scenario is a YAML file (bags/scenarios/*.yaml):
@@ -42,6 +43,7 @@ from fault_monitor.labels import FAULTS
 from fault_monitor.resources import share_path
 from fault_monitor.version import code_version
 from sim_joint.faults import JointFault
+from sim_joint.interface import PARAMETERS, STREAM_QOS, TRUTH_QOS
 from sim_joint.messages import TruthTracker, joint_state
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.schedule import ScheduleError, parse_schedule, read_yaml
@@ -201,14 +203,10 @@ class BagStats:
 
 def stream_qos() -> dict[str, list]:
     """The profiles sim_joint offers per topic (its own constants, so bags cannot drift from it)."""
-    from sim_joint.node import STREAM_QOS, TRUTH_QOS
-
     return {"/joint_states": [STREAM_QOS], "/joint_commands": [STREAM_QOS], "/fault_truth": [TRUTH_QOS]}
 
 
 def robot_name() -> str:
-    from sim_joint.node import PARAMETERS
-
     return str(next(p.default for p in PARAMETERS if p.name == "robot_name"))
 
 
@@ -222,8 +220,9 @@ def write_scenario_bag(scenario: Scenario, path: str | Path, duration_s: float |
     sim = ArmSimulator(scenario.sim_config(), schedule=list(scenario.schedule))
     out = Streams(TRUTH_PERIOD_SAMPLES)
     truth = TruthTracker(names, robot, TRUTH_PERIOD_SAMPLES, SIM_EPOCH_NS)
+    # payload_kg: what the controller was told, as a robot's configuration would record it (replay reads it)
     custom = {"generator": "fault_monitor generate_bags", "scenario": scenario.name, "seed": str(scenario.seed),
-              "code_version": code_version()}
+              "payload_kg": f"{scenario.payload_kg:g}", "code_version": code_version()}
     # Written under its own name (the name is in its rosbag2 metadata) in a scratch directory,
     # then moved over the old bag: a reader never sees a half-written one.
     scratch = path.parent / f".{path.name}.partial"

@@ -15,57 +15,28 @@ from __future__ import annotations
 import sys
 import threading
 import time
+import traceback
 from collections import deque
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import SetParametersResult
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
+from fault_monitor.ros.params import declare, first_problem, handle_help, reject_reason
 from fault_monitor.ros.run import StartupError, run_node
-from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
-                                      positive, reject_reason)
 from sim_joint.faults import JointFault
+from sim_joint.interface import (COMMANDS_TOPIC, FAULT_PREFIX, PARAMETERS, STATES_TOPIC, STREAM_QOS, TRUTH_QOS,
+                                 TRUTH_TOPIC)
 from sim_joint.messages import TruthTracker, joint_state
-from sim_joint.robot import HOME, JOINT_NAMES, MAX_PAYLOAD_KG
+from sim_joint.robot import JOINT_NAMES
 from sim_joint.schedule import ScheduleError, load_schedule, parse_fault_parameter
 from sim_joint.simulator import ArmSimulator, NoiseConfig, SimConfig, Streams
-from sim_joint.trajectory import DEFAULT_AMPLITUDE, DEFAULT_FREQUENCY, DEFAULT_PHASE, SineTrajectory
+from sim_joint.trajectory import SineTrajectory
 
-FAULT_PREFIX = "fault."
-STREAM_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-TRUTH_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MAX_BATCH = 50            # samples produced per wake-up when catching up
 RESYNC_AFTER_S = 1.0      # a thread this far behind re-anchors its clock (and says so)
-
-
-def _array_of(n: int, allow_empty: bool = True):
-    def check(value: object) -> str | None:
-        if allow_empty and len(value) == 0:  # type: ignore[arg-type]
-            return None
-        return None if len(value) == n else f"needs {n} values (one per joint), got {len(value)}"  # type: ignore
-    return check
-
-
-PARAMETERS = [
-    ParamSpec("robot_name", "aubo_i3", "hardware_id written into /fault_truth"),
-    ParamSpec("speed", 1.0, "simulated seconds per wall-clock second (>1: faster than real time)", positive),
-    ParamSpec("duration", 0.0, "stop after this many simulated seconds (0: run until stopped)", non_negative),
-    ParamSpec("schedule", "", "YAML fault schedule (see sim_joint/schedule.py); empty: none", read_only=True),
-    ParamSpec("seed", 0, "noise seed", read_only=True),
-    ParamSpec("payload_kg", 0.0, f"payload at the flange, 0..{MAX_PAYLOAD_KG} kg", in_range(0.0, MAX_PAYLOAD_KG),
-              read_only=True),
-    ParamSpec("noise_scale", 1.0, "multiplies every measurement-noise standard deviation", non_negative,
-              read_only=True),
-    ParamSpec("amplitude", list(DEFAULT_AMPLITUDE), "reference amplitude per joint (rad)", _array_of(6), True),
-    ParamSpec("frequency", list(DEFAULT_FREQUENCY), "reference frequency per joint (Hz)", _array_of(6), True),
-    ParamSpec("phase", list(DEFAULT_PHASE), "reference phase per joint (rad)", _array_of(6), True),
-    ParamSpec("offset", [float(x) for x in HOME], "reference offset per joint (rad)", _array_of(6), True),
-    ParamSpec("truth_period", 1.0, "seconds (simulated) between periodic /fault_truth messages", positive),
-] + [ParamSpec(f"{FAULT_PREFIX}{name}", "", f"inject on {name}: a label (F1..F10, or a name) with optional "
-               "overrides, e.g. 'F6 actuator_offset=1.2'; 'clear' heals", None) for name in JOINT_NAMES]
 
 
 def build_config(values: dict) -> SimConfig:
@@ -102,12 +73,11 @@ class SimJointNode(Node):
             raise StartupError(str(exc)) from None
         self.robot_name = str(values["robot_name"])
         self.speed = float(values["speed"])
-        self.duration_samples = int(round(float(values["duration"]) * 1000))
-        self.truth_period_samples = max(1, int(round(float(values["truth_period"]) * 1000)))
+        self.duration_samples = samples(values["duration"])
         self.names = list(JOINT_NAMES)
-        self.state_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
-        self.command_pub = self.create_publisher(JointState, "joint_commands", STREAM_QOS)
-        self.truth_pub = self.create_publisher(DiagnosticArray, "fault_truth", TRUTH_QOS)
+        self.state_pub = self.create_publisher(JointState, STATES_TOPIC, STREAM_QOS)
+        self.command_pub = self.create_publisher(JointState, COMMANDS_TOPIC, STREAM_QOS)
+        self.truth_pub = self.create_publisher(DiagnosticArray, TRUTH_TOPIC, TRUTH_QOS)
         self._pending: deque[tuple[int, JointFault]] = deque()
         for j, name in enumerate(self.names):
             text = str(values[f"{FAULT_PREFIX}{name}"])
@@ -118,8 +88,9 @@ class SimJointNode(Node):
                     raise StartupError(str(exc)) from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.epoch_ns = (time.time_ns() // 1_000_000) * 1_000_000
-        self.truth = TruthTracker(self.names, self.robot_name, self.truth_period_samples, self.epoch_ns)
+        self.truth = TruthTracker(self.names, self.robot_name, max(1, samples(values["truth_period"])), self.epoch_ns)
         self.finished = threading.Event()
+        self.failure: str | None = None  # why the simulation thread died, if it did
         self._stop = threading.Event()
         self.late_resyncs = 0
         self._thread = threading.Thread(target=self._run, name="sim_joint", daemon=True)
@@ -147,8 +118,13 @@ class SimJointNode(Node):
             reason = reject_reason(PARAMETERS, p.name, p.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
+        for p in params:  # every value is valid: apply them (the thread reads these attributes)
             if p.name == "speed":
                 self.speed = float(p.value)
+            elif p.name == "duration":
+                self.duration_samples = samples(p.value)
+            elif p.name == "truth_period":
+                self.truth.period = max(1, samples(p.value))
         self._pending.extend(accepted)
         return SetParametersResult(successful=True)
 
@@ -170,6 +146,15 @@ class SimJointNode(Node):
         return changed
 
     def _run(self) -> None:
+        """The simulation thread: if it dies, the node stops (exit status 1) instead of serving nothing."""
+        try:
+            self._simulate()
+        except Exception as exc:  # noqa: BLE001 - any failure ends the stream; say why and stop
+            self.failure = f"{type(exc).__name__}: {exc}"
+            self.get_logger().error(f"simulation thread failed at sample {self.sim.k}:\n{traceback.format_exc()}")
+            self.finished.set()
+
+    def _simulate(self) -> None:
         buf = Streams(MAX_BATCH)
         anchor_wall = time.perf_counter()
         anchor_k = 0
@@ -210,11 +195,17 @@ class SimJointNode(Node):
                 return
 
 
+def samples(seconds: object) -> int:
+    """Simulated seconds as a count of 1 ms samples."""
+    return int(round(float(seconds) * 1000))  # type: ignore[arg-type]
+
+
 def main(argv: list[str] | None = None) -> int:
     handle_help("sim_joint", __doc__.split("\n\n")[0], PARAMETERS, argv)
     # A single-threaded executor: the node only serves parameters; the stream has its thread.
     return run_node("sim_joint", SimJointNode, argv, executor="single",
-                    finished=lambda node: node.finished.is_set(), on_stop=lambda node: node.stop())
+                    finished=lambda node: node.finished.is_set(), on_stop=lambda node: node.stop(),
+                    exit_status=lambda node: 1 if node.failure else 0)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader, AnyReaderError
 from sensor_msgs.msg import JointState
 
@@ -23,6 +23,7 @@ from fault_monitor.bag import read_bag
 from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message, status_values
 from fault_monitor.labels import get_label
 from sim_joint.messages import joint_state
+from sim_joint.interface import TRUTH_QOS
 from sim_joint.robot import JOINT_NAMES
 
 COUNT = 200
@@ -41,15 +42,23 @@ def _truth() -> DiagnosticArray:
     return fault_truth_message(entries, "aubo_i3", T0)
 
 
-def _record_and_publish(rclpy_context, processes, ros_env, out, extra=()):
-    """Start `record`, then a publisher (found by discovery), publish; returns the recorder process."""
+@pytest.fixture
+def publisher_node(rclpy_context):
+    """The test's publishing node, destroyed even when the test fails: a failed test's traceback
+    keeps its frame (and a node created there) alive, and a transient-local publisher left
+    behind is seen by the next test that reuses the ROS domain (its /fault_truth recorded twice)."""
+    node = Node("test_publisher", context=rclpy_context)
+    yield node
+    node.destroy_node()
+
+
+def _record_and_publish(node, processes, ros_env, out, extra=()):
+    """Start `record`, then publishers on `node` (found by discovery), publish; returns the recorder process."""
     proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "/fault_truth", *extra],
                            ros_env, name="record")
-    node = Node("test_publisher", context=rclpy_context)
     states = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=COUNT,
                                                                         reliability=ReliabilityPolicy.RELIABLE))
-    truth = node.create_publisher(DiagnosticArray, "/fault_truth", QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    truth = node.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS)
     truth.publish(_truth())  # before the recorder subscribes: it must get it as a late joiner
     subscribed = wait_for(lambda: states.get_subscription_count() and truth.get_subscription_count(), 30)
     assert subscribed, f"record never subscribed:\n{processes.output(proc)}"
@@ -57,7 +66,7 @@ def _record_and_publish(rclpy_context, processes, ros_env, out, extra=()):
     for k in range(COUNT):
         states.publish(_state(k))
         time.sleep(0.002)
-    return proc, node
+    return proc
 
 
 def _check_states(states: list) -> None:
@@ -72,15 +81,14 @@ def _check_states(states: list) -> None:
 
 @pytest.mark.parametrize("stop_signals", [[signal.SIGINT], [signal.SIGTERM], [signal.SIGINT, signal.SIGINT]],
                          ids=["SIGINT", "SIGTERM", "SIGINT twice"])
-def test_stopped_by_signal_writes_a_complete_bag(rclpy_context, processes, ros_env, tmp_path, stop_signals):
+def test_stopped_by_signal_writes_a_complete_bag(publisher_node, processes, ros_env, tmp_path, stop_signals):
     out = tmp_path / "run.mcap"
-    proc, node = _record_and_publish(rclpy_context, processes, ros_env, out)
+    proc = _record_and_publish(publisher_node, processes, ros_env, out)
     time.sleep(0.5)  # delivery of the last messages
     for stop_signal in stop_signals:
         proc.send_signal(stop_signal)
         time.sleep(0.02)
     assert proc.wait(timeout=15) == 0, processes.output(proc)
-    node.destroy_node()
     assert f"wrote {COUNT + 1} messages" in processes.output(proc)
     with AnyReader([out]) as reader:
         got: dict[str, list] = {}
@@ -98,13 +106,13 @@ def test_stopped_by_signal_writes_a_complete_bag(rclpy_context, processes, ros_e
     assert report.ok and report.rosbag2_metadata()["message_count"] == COUNT + 1
 
 
-def test_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(rclpy_context, processes, ros_env, tmp_path):
+def test_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(publisher_node, processes, ros_env, tmp_path):
     out = tmp_path / "killed.mcap"
-    proc, node = _record_and_publish(rclpy_context, processes, ros_env, out, ["--chunk-seconds", "0.2"])
+    proc = _record_and_publish(publisher_node, processes, ros_env, out, ["--chunk-seconds", "0.2"])
     time.sleep(1.0)  # > the chunk period: the flush timer has closed the last chunk
     proc.kill()
     proc.wait(timeout=10)
-    node.destroy_node()
+    assert "subscribed to /fault_truth (diagnostic_msgs/msg/DiagnosticArray, 1 publisher)" in processes.output(proc)
     messages, report = read_bag(out)
     assert not report.complete and report.bytes_lost == 0 and "did not finish" in report.error
     _check_states([m.decode() for m in messages if m.topic == "/joint_states"])
@@ -121,6 +129,41 @@ def test_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(rclpy_contex
         except (McapError, EOFError, ValueError):
             pass
     assert streamed == COUNT + 1
+
+
+def test_a_latched_topic_gets_one_sample_per_publisher(rclpy_context, publisher_node, processes, ros_env, tmp_path):
+    """Two transient-local publishers of /fault_truth (a node left over from another run, say):
+    the recorder subscribes once and records each publisher's latched sample exactly once."""
+    other = Node("leftover_publisher", context=rclpy_context)
+    try:
+        other.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS).publish(_truth())
+        publisher_node.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS).publish(_truth())
+        out = tmp_path / "latched.mcap"
+        proc = processes.start([executable("record"), "-o", str(out), "/fault_truth"], ros_env, name="record")
+        assert wait_for(lambda: "subscribed to /fault_truth" in processes.output(proc), 30), processes.output(proc)
+        time.sleep(1.0)  # delivery of the latched samples (a publisher discovered later still delivers its own)
+        assert processes.stop(proc) == 0, processes.output(proc)
+    finally:
+        other.destroy_node()
+    assert processes.output(proc).count("subscribed to /fault_truth") == 1
+    _, report = read_bag(out)
+    assert report.messages == {"/fault_truth": 2}
+
+
+def test_a_signal_after_the_stop_does_not_kill_the_recorder(publisher_node, processes, ros_env, tmp_path):
+    """SIGINT, then SIGINTs for as long as the process lives: still exit status 0 (not -2, not
+    a KeyboardInterrupt), because a stopped node keeps the stop signals ignored until exit."""
+    out = tmp_path / "late.mcap"
+    proc = _record_and_publish(publisher_node, processes, ros_env, out)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    while proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.002)
+    assert proc.wait() == 0, processes.output(proc)
+    assert "Traceback" not in processes.output(proc)
+    _, report = read_bag(out)
+    assert report.ok and report.messages == {"/joint_states": COUNT, "/fault_truth": 1}
 
 
 def test_help_needs_no_ros_graph():

@@ -132,6 +132,42 @@ def test_periodic_truth_reports_every_joint(running_sim):
     assert [s.name for s in rec.truth[-1].status] == list(SimJointNode.__init__.__globals__["JOINT_NAMES"])
 
 
+def test_a_failing_simulation_thread_stops_the_node_and_says_why(rclpy_context):
+    """The stream's thread dying must not leave a node that answers but streams nothing."""
+    sim = SimJointNode(start=False, context=rclpy_context)
+    try:
+        def diverged(*args):  # a fault injected into the real simulator
+            raise FloatingPointError("integrator diverged")
+
+        sim.sim.advance = diverged
+        sim.start()
+        deadline = time.monotonic() + 5
+        while not sim.finished.is_set() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert sim.finished.is_set() and sim.failure == "FloatingPointError: integrator diverged"
+    finally:
+        sim.stop()
+        sim.destroy_node()
+
+
+@pytest.mark.parametrize("param,expected", [
+    ("speed:=inf", "speed: inf refused: must be in [0.01, 100]"),
+    ("speed:=2", "speed: must be of type double (default 1.0), got integer 2"),
+    ("truth_period:=.nan", "truth_period: nan refused"),
+    ("seed:=-1", "seed: -1 refused: must be in [0, 4294967295]"),
+    ("amplitude:=[.nan,0.1,0.1,0.1,0.1,0.1]", "amplitude: needs finite values"),
+])
+def test_non_finite_out_of_range_and_mistyped_values_are_refused_at_startup(ros_env, param, expected):
+    result = run_sim(["--ros-args", "-p", param], ros_env)
+    assert result.returncode == 2 and expected in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_use_sim_time_is_accepted(ros_env):
+    result = run_sim(["--ros-args", "-p", "use_sim_time:=true", "-p", "duration:=0.2"], ros_env)
+    assert result.returncode == 0 and "duration reached" in result.stderr, result.stderr
+
+
 def run_sim(args, env, timeout=30):
     return subprocess.run([executable("sim_joint"), *args], env=env, capture_output=True, text=True, timeout=timeout)
 

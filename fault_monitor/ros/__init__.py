@@ -5,7 +5,9 @@ claims a ROS domain with it), and the plain-Python pipeline never imports from h
 
 env              a private ROS domain per run, localhost-only DDS
 run              run_node: one way to start, spin and stop every node
-params           parameter tables: declaration, descriptors, validation, --help
+callback_guard   a failing callback is logged once, counted, and does not kill the node
+params           parameter tables: declaration, descriptors with ranges, validation, --help
+qos              the QoS of the monitor's topics
 msg_types        message classes and ros2msg schema text by type name
 stamps           builtin_interfaces/Time and DiagnosticStatus.level <-> integers
 fault_label      the /fault_label and /fault_truth contracts (DiagnosticArray)

@@ -129,7 +129,9 @@ class Recorder(Node):
             recording = TopicRecording(self, self.bag, name, types[0])
             self.create_subscription(cls, name, recording.on_message, subscription_qos(offers), raw=True)
             self.recordings[name] = recording
-            self.get_logger().info(f"subscribed to {name} ({types[0]})")
+            # The publisher count explains a latched topic's sample count: one per publisher.
+            publishers = f"{len(offers)} publisher{'s' if len(offers) > 1 else ''}"
+            self.get_logger().info(f"subscribed to {name} ({types[0]}, {publishers})")
 
     def flush(self) -> None:
         self.bag.flush()

@@ -3,7 +3,8 @@
 rclpy's own signal handler shuts the context down, but EventsExecutor.spin() does not
 return on it (rclpy 7.1), so a node would ignore Ctrl-C. Here the signals only set a
 flag, the executor spins in short slices and checks it, and the node is destroyed and
-rclpy shut down in order: a clean stop, no traceback.
+rclpy shut down in order: a clean stop, no traceback. A callback that raises is logged and
+counted, not fatal (fault_monitor/ros/callback_guard.py).
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ import sys
 import threading
 from collections.abc import Callable
 
+from fault_monitor.ros.callback_guard import MAX_CONSECUTIVE_FAILURES, CallbackGuard
+
 SLICE_S = 0.1
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class StartupError(RuntimeError):
@@ -32,50 +36,96 @@ def make_executor(kind: str = "events"):
 
 
 def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = None, executor: str = "events",
-             finished: Callable[[object], bool] | None = None, on_stop: Callable[[object], None] | None = None) -> int:
+             finished: Callable[[object], bool] | None = None, on_stop: Callable[[object], None] | None = None,
+             exit_status: Callable[[object], int] | None = None,
+             max_consecutive_failures: int = MAX_CONSECUTIVE_FAILURES) -> int:
     """Create the node with `factory` (after rclpy.init) and spin it until a signal or `finished(node)`.
 
-    Returns 0 on a normal stop, 2 when the factory raises StartupError (its message printed)."""
+    Callbacks run under a CallbackGuard: a failing callback is logged and counted, and only
+    `max_consecutive_failures` in a row stop the node. Returns 0 on a normal stop (or
+    `exit_status(node)`, asked after `on_stop`), 1 when the callbacks kept failing, 2 when the
+    factory raises StartupError (its message printed)."""
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from rclpy._rclpy_pybind11 import RCLError
-
     stop = threading.Event()
-    previous = {s: signal.signal(s, lambda signum, frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, lambda signum, frame: stop.set()) for s in STOP_SIGNALS}
     try:
         rclpy.init(args=sys.argv if argv is None else [prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:  # e.g. malformed --ros-args
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals(previous)
         print(f"{prog}: cannot start ROS: {str(exc).split(', at ')[0]}", file=sys.stderr)
         return 2
     node = spinner = None
+    code = 0
     try:
         node = factory()
-        spinner = make_executor(executor if not hasattr(node, "executor_kind") else node.executor_kind)
+        guard = CallbackGuard(node.get_logger(), max_consecutive_failures)
+        guard.attach(node)
+        node.callback_guard = guard
+        spinner = make_executor(getattr(node, "executor_kind", executor))
         spinner.add_node(node)
-        while not stop.is_set() and rclpy.ok() and not (finished and finished(node)):
-            spinner.spin_once(timeout_sec=SLICE_S)
+        code = spin(spinner, node, guard, lambda: stop.is_set() or (finished is not None and finished(node)))
     except StartupError as exc:
         print(f"{prog}: refusing to start: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         for s in previous:  # a second Ctrl-C during the shutdown must not raise mid-way
             signal.signal(s, signal.SIG_IGN)
         if node is not None:
-            if on_stop is not None:
-                on_stop(node)
-            node.destroy_node()
+            code = stop_node(node, on_stop, exit_status, code)
         if spinner is not None:
             # Destroyed here, while signals are still ignored: its destructor calls back into
             # Python, and a Ctrl-C pending there aborts the process (pybind11 terminate).
             spinner.shutdown()
             del spinner
         rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        # Stopped by a signal, the process is on its way out and the signals stay ignored:
+        # with Python's SIGINT handler back, a second Ctrl-C would raise KeyboardInterrupt in
+        # the caller or, once the interpreter finalises (it resets that handler to SIG_DFL),
+        # kill the process with status -2 after the node had stopped cleanly.
+        if not stop.is_set():
+            restore_signals(previous)
+    return code
+
+
+def spin(spinner, node, guard: CallbackGuard, done: Callable[[], bool]) -> int:
+    """Spin in slices until `done()` or rclpy's shutdown; 1 if the callbacks kept failing, else 0."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        while not done() and rclpy.ok() and not guard.broken:
+            try:
+                spinner.spin_once(timeout_sec=SLICE_S)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # noqa: BLE001 - from a callback the guard could not wrap (a waitable)
+                guard.record(exc)
+    finally:
+        guard.summarise(force=True)
+    if guard.broken:
+        node.get_logger().fatal(f"stopping: {guard.consecutive} callbacks failed in a row "
+                                f"({guard.failures} failures in all)")
+        return 1
     return 0
+
+
+def stop_node(node, on_stop: Callable[[object], None] | None, exit_status: Callable[[object], int] | None,
+              code: int) -> int:
+    """`on_stop(node)`, then the exit status (`exit_status(node)` unless `code` already says a failure)."""
+    if on_stop is not None:
+        on_stop(node)
+    if exit_status is not None and not code:
+        code = exit_status(node)
+    node.destroy_node()
+    return code
+
+
+def restore_signals(previous: dict) -> None:
+    for s, handler in previous.items():
+        signal.signal(s, handler)

@@ -1,0 +1,80 @@
+"""run_node keeps a node alive through failing callbacks, and stops one whose callbacks all fail.
+
+Real processes with real nodes, through both executors the nodes use.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+NODE = textwrap.dedent('''
+    import sys, time
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from fault_monitor.ros.run import run_node
+
+    class Flaky(Node):
+        """A timer that always raises, a subscription that raises, a healthy timer."""
+
+        def __init__(self):
+            super().__init__("flaky")
+            self.healthy_ticks = 0
+            self.failing = sys.argv[2] == "flaky"
+            self.create_timer(0.01, self.on_broken_timer)
+            if self.failing:
+                self.create_timer(0.05, self.on_healthy_timer)
+                self.publisher = self.create_publisher(String, "chatter", 10)
+                self.create_subscription(String, "chatter", self.on_message, 10)
+
+        def on_broken_timer(self):
+            raise ZeroDivisionError("broken timer")
+
+        def on_healthy_timer(self):
+            self.healthy_ticks += 1
+            self.publisher.publish(String(data="tick"))
+
+        def on_message(self, msg):
+            raise ValueError(f"cannot handle {msg.data}")
+
+    start = time.monotonic()
+    code = run_node("flaky", Flaky, [], executor=sys.argv[1], max_consecutive_failures=int(sys.argv[3]),
+                    finished=lambda node: time.monotonic() - start > 2.0,
+                    on_stop=lambda node: print(f"healthy ticks: {node.healthy_ticks}", flush=True))
+    sys.exit(code)
+''')
+
+
+def run(tmp_path, ros_env, executor: str, mode: str, max_failures: int) -> subprocess.CompletedProcess:
+    script = tmp_path / "flaky_node.py"
+    script.write_text(NODE)
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
+    return subprocess.run([sys.executable, str(script), executor, mode, str(max_failures)], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_failing_callbacks_are_logged_once_counted_and_the_node_keeps_running(tmp_path, ros_env, executor):
+    result = run(tmp_path, ros_env, executor, "flaky", 1000)
+    assert result.returncode == 0, result.stderr[-3000:]
+    healthy = int(result.stdout.split("healthy ticks: ")[1].split()[0])
+    assert healthy >= 20, result.stdout  # 2 s of a 20 Hz timer, still ticking beside the failures
+    log = result.stderr
+    assert log.count("Traceback") == 2, log  # once per kind of failure, not once per failure
+    assert log.count("ZeroDivisionError: broken timer") == 1 and log.count("ValueError: cannot handle tick") == 1
+    assert "FATAL" not in log  # the executor never saw them (EventsExecutor logs FATAL for each)
+    summary = log.split("callback failures since the last report: ")[-1]
+    repeats = int(summary.split("in on_broken_timer: ")[1].split(" more")[0])
+    assert repeats >= 100, summary  # 100 Hz for 2 s, counted
+    files = list((tmp_path / "ros_log").glob("*.log"))
+    assert files and any("ZeroDivisionError: broken timer" in f.read_text(errors="replace") for f in files)
+
+
+def test_a_node_whose_callbacks_all_fail_stops_with_status_1(tmp_path, ros_env):
+    result = run(tmp_path, ros_env, "events", "broken", 20)
+    assert result.returncode == 1, result.stderr[-3000:]
+    assert "stopping: 20 callbacks failed in a row" in result.stderr
+    assert result.stderr.count("Traceback") == 1
