@@ -243,3 +243,46 @@ def test_info_command(bag, tmp_path):
     broken = subprocess.run([*run, str(bad)], capture_output=True, text=True, timeout=60)
     assert broken.returncode == 1 and broken.stderr.strip().endswith("expected b'\\x89MCAP0\\r\\n')")
     assert "Traceback" not in broken.stderr
+
+
+def test_info_command_reads_every_format(tmp_path):
+    from fault_monitor.bag import samples
+
+    messages = [("/joint_states", _state(k), T0 + k * MS) for k in range(20)]
+    bags = [samples.write_mcap_directory(tmp_path / "split", messages, parts=2), samples.write_ros1(tmp_path / "r.bag",
+            messages), next(samples.write_rosbags_directory(tmp_path / "sq", messages).glob("*.db3"))]
+    result = subprocess.run([sys.executable, "-m", "fault_monitor.bag", *map(str, bags)], capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("complete, 20 messages read") == 3 and "/joint_states: 20 read" in result.stdout
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    refused = subprocess.run([sys.executable, "-m", "fault_monitor.bag", str(empty)], capture_output=True, text=True,
+                             timeout=60)
+    assert refused.returncode == 1 and refused.stderr.strip() == (
+        f"error: {empty}: no metadata.yaml and no .mcap or .db3 files: not a rosbag2 bag directory")
+
+
+def test_chunks_and_records_of_other_compressions_are_read(tmp_path):
+    """The mcap package's writer with lz4 and uncompressed chunks (the project's writer uses zstd)."""
+    from fault_monitor.bag import samples
+
+    messages = [("/joint_states", _state(k), T0 + k * MS) for k in range(50)]
+    for compression in ("lz4", "none"):
+        got, report = read_bag(samples.write_mcap_library(tmp_path / f"{compression}.mcap", messages,
+                                                          compression=compression, chunk_size=1024))
+        assert report.complete and not report.warnings and len(got) == 50
+        assert [m.data for m in got] == [samples.cdr_bytes(msg) for _, msg, _ in messages]
+
+
+def test_a_per_message_transform_that_fails_counts_the_message_lost(bag):
+    def inflate(data: bytes) -> bytes:
+        if data[-1] % 2:
+            raise ValueError("not zstd")
+        return data
+
+    with BagReader(bag, transform=inflate) as reader:
+        got = list(reader)
+        report = reader.report
+    assert len(got) + sum(report.lost.values()) == 2 * N and report.lost
+    assert any("a message's bytes are unusable (not zstd): counted lost" in w for w in report.warnings)

@@ -289,3 +289,19 @@ def test_replay_offer_follows_the_recorded_offers(bag_path):
     offer = rosbag2.replay_offer(mixed)
     assert offer.reliability == ReliabilityPolicy.RELIABLE and offer.depth == 100  # disagreement: default offer
     assert rosbag2.replay_offer([]).durability == DurabilityPolicy.VOLATILE
+
+
+@pytest.mark.timeout(30)
+def test_cdr_walker_rejects_hostile_counts_at_once():
+    """A sequence of messages without length fields (Point32: three floats) claiming 2^32 - 1 elements must not
+    make the walker loop 4 billion times: every element takes at least a byte, so the count is checked first."""
+    import struct
+
+    from sensor_msgs.msg import PointCloud
+
+    data = bytearray(cdr.normalize("sensor_msgs/msg/PointCloud", serialize_message(PointCloud())))
+    at = 4 + 8 + 4 + 4  # encapsulation, stamp, frame_id "" (length + NUL, padded): the points count
+    assert struct.unpack_from("<I", data, at)[0] == 0
+    data[at:at + 4] = struct.pack("<I", 0xFFFFFFFF)
+    with pytest.raises(cdr.CdrError, match="ends inside the encoded content"):
+        cdr.content_end("sensor_msgs/msg/PointCloud", bytes(data))

@@ -2,6 +2,6 @@
 
 import sys
 
-from fault_monitor.bag.reader import main
+from fault_monitor.bag.info import main
 
 sys.exit(main())

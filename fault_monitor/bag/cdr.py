@@ -107,6 +107,9 @@ class _Generator:
                 self._align(lines, indent + 1, size)
                 lines.append(f"{pad}    p += {count} * {size}")
             else:
+                if not isinstance(slot, idl.Array):  # every element takes at least a byte: a hostile count ends here
+                    lines.append(f"{pad}if {count} > len(b) - p:")
+                    lines.append(f"{pad}    raise Overrun")
                 lines.append(f"{pad}for _ in range({count}):")
                 self._emit(element, lines, indent + 1)
         else:
@@ -118,7 +121,7 @@ def _walker(type_name: str, little_endian: bool) -> Callable[[bytes, int, list, 
     generator = _Generator()
     top = generator.add(message_class(type_name))
     source = "\n\n".join(generator.functions[f] for f in generator.order)
-    namespace: dict = {}
+    namespace: dict = {"Overrun": struct.error}
     exec(compile(source, f"<cdr walker {type_name}>", "exec"), namespace)  # noqa: S102 - generated above
     walk = namespace[top]
     u32 = struct.Struct("<I" if little_endian else ">I").unpack_from

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from fault_monitor.bag.errors import BagError
+from fault_monitor.bag.errors import BagError, one_line
 from fault_monitor.ros.msg_types import split_type_name
 
 PROFILE = "ros2"
@@ -55,8 +55,17 @@ _POLICY_FIELDS = {
 _DURATION_FIELDS = ("deadline", "lifespan", "liveliness_lease_duration")
 
 
+# libyaml's loader where PyYAML has it: a channel's QoS YAML is parsed for every channel of every bag opened
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 class Rosbag2FormatError(BagError):
     pass
+
+
+def load_yaml(text: str):
+    """yaml.safe_load, with libyaml when available (yaml.YAMLError on bad input)."""
+    return yaml.load(text, Loader=_SAFE_LOADER)  # noqa: S506 - a safe loader
 
 
 def _duration(value) -> dict[str, int]:
@@ -106,9 +115,9 @@ def parse_qos_yaml(text: str) -> list[dict]:
     if not text.strip():
         return []
     try:
-        items = yaml.safe_load(text)
+        items = load_yaml(text)
     except yaml.YAMLError as exc:
-        raise Rosbag2FormatError(f"offered_qos_profiles is not YAML ({exc})") from None
+        raise Rosbag2FormatError(f"offered_qos_profiles is not YAML ({one_line(exc)})") from None
     if not isinstance(items, list):
         raise Rosbag2FormatError("offered_qos_profiles must be a YAML list of QoS mappings")
     return [qos_mapping(item) if isinstance(item, Mapping) else _bad_qos(item) for item in items]
@@ -209,9 +218,9 @@ def serialized_metadata(metadata: Mapping) -> str:
 def parse_serialized_metadata(text: str) -> dict:
     """Inverse of serialized_metadata, checking the fields rosbag2 requires for version 9."""
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as exc:
-        raise Rosbag2FormatError(f"serialized_metadata is not YAML ({exc})") from None
+        raise Rosbag2FormatError(f"serialized_metadata is not YAML ({one_line(exc)})") from None
     if not isinstance(data, dict):
         raise Rosbag2FormatError("serialized_metadata is not a YAML mapping")
     required = ("version", "storage_identifier", "duration", "starting_time", "message_count",
