@@ -4,13 +4,13 @@ For the shipped model (models/dcnn.pt into DCNN(1024, 18, 10)) and for the likel
 (DCNN(512, 36, 10), seeded random weights and BatchNorm statistics), every variant below runs
 the same inputs back to back on one thread:
 - torch: the module as it is (what the pipeline runs today), also traced and frozen
-  (torch.jit); the lean form (lowering.py) in eager mode, with and without space-to-depth,
-  traced and frozen, and under torch.compile (inductor; its build_s is the first call's
-  compile, batch 512 compiles again in its first call);
-- onnxruntime: the module exported as it is, and the lean graph, at the graph optimisation
-  levels basic / extended / all, and the lean graph with the first convolution left strided;
-  the numpy front end of the lean forms alone; "backend" is what InferenceBackend.for_module
-  returns (the lean graph, all).
+  (torch.jit); the lean form (lowering.py) in eager mode with each form of the first
+  convolution (phase-pooled, space-to-depth, strided), the default one traced and frozen,
+  and under torch.compile (inductor; its build_s is the first call's compile, batch 512
+  compiles again in its first call);
+- onnxruntime: the module exported as it is, and the lean graph with each form of the first
+  convolution, at the graph optimisation levels basic / extended / all; the numpy front end
+  of the lean form alone; "backend" is what InferenceBackend.for_module returns.
 Every variant's logits are compared with the module's (max |difference|). The export cost is
 for_module on an empty cache directory (export + session + probe check) and on a warm one.
 The asinh of the DCNN's forward is timed in both spellings (copysign, the old one, and
@@ -36,9 +36,10 @@ from common import REPO, print_table, write_results
 
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.inference import InferenceBackend
+from fault_monitor.inference.backend import BATCH_CHUNK
 from fault_monitor.inference.factory import import_runtime, make_session
 from fault_monitor.inference.graph_cache import export_graph
-from fault_monitor.inference.lowering import lower
+from fault_monitor.inference.lowering import FIRST_FORMS, lower
 
 LEVELS = ("ORT_ENABLE_BASIC", "ORT_ENABLE_EXTENDED", "ORT_ENABLE_ALL")
 
@@ -70,26 +71,22 @@ def inputs(module: DCNN, batch: int, seed: int) -> np.ndarray:
     return (module.mean.numpy()[None, :, None] + module.std.numpy()[None, :, None] * t).astype(np.float32)
 
 
-def latency(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, repeats: int) -> tuple[float, float]:
-    """p50, p99 of back-to-back calls, ms."""
-    for _ in range(50):
-        fn(x)
-    times = np.empty(repeats)
-    for i in range(repeats):
-        start = time.perf_counter_ns()
-        fn(x)
-        times[i] = time.perf_counter_ns() - start
-    return float(np.percentile(times, 50)) / 1e6, float(np.percentile(times, 99)) / 1e6
-
-
-def per_window_us(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, rounds: int = 15) -> float:
-    fn(x)
-    times = []
+def interleaved_times(fns: list[Callable[[np.ndarray], np.ndarray]], x: np.ndarray, calls: int,
+                      rounds: int = 20) -> list[np.ndarray]:
+    """Per-call seconds of each fn, `calls` back-to-back calls each, taken in `rounds` interleaved
+    slices: a load that drifts on the shared machine weighs on every variant alike."""
+    for fn in fns:
+        for _ in range(20):
+            fn(x)
+    times = [[] for _ in fns]
+    per_round = max(1, calls // rounds)
     for _ in range(rounds):
-        start = time.perf_counter_ns()
-        fn(x)
-        times.append(time.perf_counter_ns() - start)
-    return float(np.median(times)) / 1e3 / len(x)
+        for i, fn in enumerate(fns):
+            for _ in range(per_round):
+                start = time.perf_counter_ns()
+                fn(x)
+                times[i].append(time.perf_counter_ns() - start)
+    return [np.asarray(t) / 1e9 for t in times]
 
 
 def torch_fn(network: torch.nn.Module, front=None) -> Callable[[np.ndarray], np.ndarray]:
@@ -118,40 +115,44 @@ class CopysignForward(torch.nn.Module):
         return m.head(m.features(x))
 
 
+def lean_forms(module: DCNN) -> dict[str, object]:
+    """The lean form with each form of the first convolution (lowering.FIRST_FORMS)."""
+    return {form: lower(module, (module.in_channels, module.window), first=form) for form in FIRST_FORMS}
+
+
 def torch_variants(module: DCNN, x6: np.ndarray, compile_too: bool) -> list[tuple[str, Callable, float]]:
     """(variant, fn, build seconds) for the torch paths."""
-    lowered = lower(module, (module.in_channels, module.window))
-    strided = lower(module, (module.in_channels, module.window), fold_stride=False)
+    forms = lean_forms(module)
+    lowered = forms[FIRST_FORMS[0]]
     variants = [("torch: module as it is", torch_fn(module), 0.0),
-                ("torch: module as it was (asinh through copysign)", torch_fn(CopysignForward(module).eval()), 0.0),
-                ("torch: lean form, eager", torch_fn(lowered.network, lowered.front), 0.0),
-                ("torch: lean form, strided first convolution, eager", torch_fn(strided.network, strided.front), 0.0)]
+                ("torch: module as it was (asinh through copysign)", torch_fn(CopysignForward(module).eval()), 0.0)]
+    variants += [(f"torch: lean form, first convolution {form}, eager", torch_fn(f.network, f.front), 0.0)
+                 for form, f in forms.items()]
     start = time.perf_counter()
     with torch.inference_mode():
         traced = torch.jit.freeze(torch.jit.trace(lowered.network.eval(), torch.from_numpy(lowered.front(x6))))
-    variants.append(("torch: lean form, jit.trace + freeze", torch_fn(traced, lowered.front),
+    variants.append((f"torch: lean form ({FIRST_FORMS[0]}), jit.trace + freeze", torch_fn(traced, lowered.front),
                      time.perf_counter() - start))
     start = time.perf_counter()
     with torch.inference_mode():
         traced_module = torch.jit.freeze(torch.jit.trace(module, torch.from_numpy(x6)))
     variants.append(("torch: module, jit.trace + freeze", torch_fn(traced_module), time.perf_counter() - start))
-    if compile_too:   # the lean form, the fallback's fastest eager form; minutes of compiling on 2 cores
+    if compile_too:   # the lean form, the fallback's form; minutes of compiling on 2 cores
         compiled = torch.compile(lowered.network, dynamic=False)
         start = time.perf_counter()
         fn = torch_fn(compiled, lowered.front)
         fn(x6)
-        variants.append(("torch: lean form, torch.compile", fn, time.perf_counter() - start))
+        variants.append((f"torch: lean form ({FIRST_FORMS[0]}), torch.compile", fn, time.perf_counter() - start))
     return variants
 
 
 def ort_variants(runtime, module: DCNN, x6: np.ndarray, work: Path) -> tuple[list[tuple[str, Callable, float]], dict]:
-    shape = (module.in_channels, module.window)
-    lean, strided = lower(module, shape), lower(module, shape, fold_stride=False)
-    forms = (("module exported as it is", module, None, LEVELS),
-             ("lean graph", lean.planar, lean.front, LEVELS),
-             ("lean graph, strided first convolution", strided.planar, strided.front, LEVELS[1:]))
+    forms = lean_forms(module)
+    graphs = [("module exported as it is", module, None, LEVELS)]
+    graphs += [(f"lean graph, first convolution {form}", f.planar, f.front,
+                LEVELS if form == FIRST_FORMS[0] else LEVELS[1:]) for form, f in forms.items()]
     variants, facts = [], {}
-    for i, (form, network, front, levels) in enumerate(forms):
+    for i, (form, network, front, levels) in enumerate(graphs):
         start = time.perf_counter()
         graph = export_graph(network, torch.from_numpy(front(x6[:4]) if front else x6[:4]))
         export_s = time.perf_counter() - start
@@ -163,7 +164,7 @@ def ort_variants(runtime, module: DCNN, x6: np.ndarray, work: Path) -> tuple[lis
             variants.append((f"onnxruntime: {form}, {level.removeprefix('ORT_ENABLE_').lower()}",
                              ort_fn(session, front), export_s))
             facts[f"{form}, {level}: op types after optimisation"] = op_counts(optimised)
-    variants.append(("numpy front end alone (lean input transform)", lean.front, 0.0))
+    variants.append(("numpy front end alone (lean input transform)", forms[FIRST_FORMS[0]].front, 0.0))
     return variants, facts
 
 
@@ -201,36 +202,58 @@ def measure_model(name: str, module: DCNN, runtime, repeats: int, compile_too: b
         backend = InferenceBackend.for_module(module, name, (module.in_channels, module.window), cache_dir=Path(tmp))
         variants.append((f"backend: {backend.name} (for_module, auto)", backend.logits, 0.0))
         facts[f"{name}: backend"] = backend.describe()
+        fns = [fn for _, fn, _ in variants]
+        times6 = interleaved_times(fns, x6, repeats)
+        times512 = interleaved_times(fns, x512, 20, rounds=10)   # torch.compile compiles batch 512 on its first call
         rows = []
-        for variant, fn, build_s in variants:
-            p50, p99 = latency(fn, x6, repeats)
-            us = per_window_us(fn, x512)    # torch.compile (static shapes) compiles batch 512 in its first call
+        for (variant, fn, build_s), t6, t512 in zip(variants, times6, times512):
+            p50, p99 = np.percentile(t6, 50) * 1e3, np.percentile(t6, 99) * 1e3
+            us = float(np.median(t512)) * 1e6 / len(x512)
             logits = fn(x6)
             error = (max(np.abs(logits - reference6).max(), np.abs(fn(x512) - reference512).max())
                      if logits.shape == reference6.shape else float("nan"))
             rows.append({"model": name, "variant": variant, "batch6_p50_ms": f"{p50:.3f}",
-                         "batch6_p99_ms": f"{p99:.3f}",
-                         "us_per_window_b512": f"{us:.1f}", "max_abs_dlogit": f"{error:.1e}",
-                         "build_s": f"{build_s:.3f}"})
+                         "batch6_p99_ms": f"{p99:.3f}", "us_per_window_b512": f"{us:.1f}",
+                         "max_abs_dlogit": f"{error:.1e}", "build_s": f"{build_s:.3f}"})
             print(f"  {variant}: {p50:.3f} / {p99:.3f} ms, {us:.1f} us/window, |dlogit| {error:.1e}", flush=True)
+        rows += chunk_sweep(name, backend, x512)
     return rows + export_cost(module, name), facts
 
 
+def chunk_sweep(name: str, backend: InferenceBackend, x512: np.ndarray) -> list[dict]:
+    """The backend at batch 512, run in chunks of each size (BATCH_CHUNK is the default)."""
+    sizes = (6, 16, 32, 64, 128, 512)
+
+    def chunked(size: int) -> Callable[[np.ndarray], np.ndarray]:
+        def run(x: np.ndarray) -> np.ndarray:
+            backend.chunk = size
+            return backend.logits(x)
+        return run
+
+    times = interleaved_times([chunked(size) for size in sizes], x512, 30, rounds=10)
+    backend.chunk = BATCH_CHUNK
+    return [{"model": name, "variant": f"backend, batch 512 in chunks of {size}", "batch6_p50_ms": "",
+             "batch6_p99_ms": "", "us_per_window_b512": f"{float(np.median(t)) * 1e6 / len(x512):.1f}",
+             "max_abs_dlogit": "", "build_s": ""} for size, t in zip(sizes, times)]
+
+
 def asinh_spellings(module: DCNN, repeats: int) -> list[dict]:
+    """The input transform alone, in the old and the exportable spelling, on 6 windows."""
     x = torch.from_numpy(inputs(module, 6, 3))
     z = (x - module.mean[None, :, None]) / module.std[None, :, None]
     spellings = {"asinh as copysign(log(|x| + sqrt(x^2 + 1)), x) (before)":
-                 lambda: torch.log(z.abs() + torch.sqrt(z * z + 1.0)).copysign(z),
+                 lambda _: torch.log(z.abs() + torch.sqrt(z * z + 1.0)).copysign(z),
                  "asinh as log(|x| + sqrt(x^2 + 1)) * sign(x) (now, exportable)":
-                 lambda: torch.log(z.abs() + torch.sqrt(z * z + 1.0)) * torch.sign(z)}
+                 lambda _: torch.log(z.abs() + torch.sqrt(z * z + 1.0)) * torch.sign(z)}
     rows = []
     with torch.inference_mode():
-        same = torch.equal(*(f() for f in spellings.values()))
-        for label, fn in spellings.items():
-            p50, p99 = latency(lambda _: fn(), None, repeats)
-            rows.append({"model": "shipped", "variant": f"torch: {label}; equal: {same}", "batch6_p50_ms": f"{p50:.3f}",
-                         "batch6_p99_ms": f"{p99:.3f}", "us_per_window_b512": "", "max_abs_dlogit": "",
-                         "build_s": ""})
+        same = torch.equal(*(f(None) for f in spellings.values()))
+        times = interleaved_times(list(spellings.values()), None, repeats)
+    for label, t in zip(spellings, times):
+        rows.append({"model": "shipped", "variant": f"torch: {label}; equal: {same}",
+                     "batch6_p50_ms": f"{np.percentile(t, 50) * 1e3:.3f}",
+                     "batch6_p99_ms": f"{np.percentile(t, 99) * 1e3:.3f}", "us_per_window_b512": "",
+                     "max_abs_dlogit": "", "build_s": ""})
     return rows
 
 

@@ -23,6 +23,7 @@ import torch
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.inference import LOGIT_TOLERANCE, BackendUnavailable, InferenceBackend, default_cache_dir
 from fault_monitor.inference.graph_cache import CACHE_ENV
+from fault_monitor.inference.lowering import FIRST_FORMS, lower
 
 REPO = Path(__file__).resolve().parent.parent
 WINDOW = 256
@@ -115,6 +116,29 @@ def test_any_layout_and_number_of_outputs(tmp_path, window, channels, outputs):
         assert float(np.abs(got - reference).max()) <= LOGIT_TOLERANCE * max(1.0, float(np.abs(reference).max()))
 
 
+@pytest.mark.parametrize("first", FIRST_FORMS)
+@pytest.mark.parametrize("window, channels", [(256, 6), (512, 36)])
+def test_every_form_of_the_first_convolution_equals_the_module(first, window, channels):
+    module = trained_like_dcnn(window, channels, seed=window)
+    lowered = lower(module, (channels, window), first=first)
+    x = structured_input(module, 6, seed=8)
+    with torch.inference_mode():
+        z = torch.from_numpy(lowered.front(x))
+        assert_equal_logits(lowered.network(z).numpy(), torch_reference(module, x))
+        assert_equal_logits(lowered.planar(z).numpy(), torch_reference(module, x))
+
+
+def test_phase_pooling_only_where_a_relu_and_a_halving_max_pool_follow():
+    module = trained_like_dcnn()
+    assert "by phases" in lower(module, (6, WINDOW)).summary
+    module.features[0][2] = torch.nn.Identity()      # no ReLU between the first convolution and its pool
+    lowered = lower(module, (6, WINDOW))
+    assert "by phases" not in lowered.summary and "space-to-depth x4" in lowered.summary
+    x = structured_input(module, 6, seed=9)
+    with torch.inference_mode():
+        assert_equal_logits(lowered.network(torch.from_numpy(lowered.front(x))).numpy(), torch_reference(module, x))
+
+
 def test_shipped_model_through_onnxruntime(tmp_path):
     state = torch.load(REPO / "models" / "dcnn.pt", map_location="cpu", weights_only=True)
     channels = state["features.0.0.weight"].shape[1]
@@ -198,6 +222,13 @@ def damage_another_models_graph(graph: Path, sidecar: Path, other: Path) -> None
     rewrite_sidecar_hash(sidecar, foreign.read_bytes())
 
 
+def damage_another_models_files(graph: Path, sidecar: Path, other: Path) -> None:
+    """Another model's graph and sidecar both copied into this model's place."""
+    foreign, foreign_sidecar = cached_files(other)
+    graph.write_bytes(foreign.read_bytes())
+    sidecar.write_bytes(foreign_sidecar.read_bytes())
+
+
 def damage_sidecar_missing(graph: Path, sidecar: Path, other: Path) -> None:
     sidecar.unlink()
 
@@ -205,7 +236,8 @@ def damage_sidecar_missing(graph: Path, sidecar: Path, other: Path) -> None:
 @pytest.mark.parametrize("damage, reason", [
     (damage_truncate, "damaged"), (damage_random_bytes, "damaged"),
     (damage_random_bytes_with_matching_hash, "ONNX Runtime refused it"),
-    (damage_another_models_graph, "probe logits differ"), (damage_sidecar_missing, "unreadable cache entry")])
+    (damage_another_models_graph, "probe logits differ"), (damage_another_models_files, "describes another model"),
+    (damage_sidecar_missing, "unreadable cache entry")])
 def test_a_damaged_or_foreign_cached_graph_is_rebuilt(module, tmp_path, caplog, damage, reason):
     cache, other_cache = tmp_path / "cache", tmp_path / "other"
     InferenceBackend.for_module(module, "dcnn-test", (6, WINDOW), cache_dir=cache)

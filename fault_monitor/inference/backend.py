@@ -29,6 +29,9 @@ log = logging.getLogger("fault_monitor.inference")
 PREFERENCES = ("auto", "onnx", "torch")
 LOGIT_TOLERANCE = 1e-4     # max |logit - torch's|, relative to the largest |logit| when that exceeds 1
 PROBE_BATCH = 4
+# Windows per run: larger batches run in chunks of this many, which measured faster per window than
+# one run over all (bench/bench_inference.py, batch 512): the layers' working set stays in cache.
+BATCH_CHUNK = 16
 PROBE_SEED = 20261215
 _logged_once: set[str] = set()
 
@@ -109,6 +112,7 @@ class InferenceBackend(ABC):
         self.lowered = request.lowered
         self.notes = list(request.notes)
         self.probe_error = float("nan")
+        self.chunk = BATCH_CHUNK
 
     @abstractmethod
     def _run(self, x: np.ndarray) -> np.ndarray: ...
@@ -121,9 +125,13 @@ class InferenceBackend(ABC):
         if x.ndim != 3 or x.shape[1:] != self.input_shape:
             raise ValueError(f"input of shape {x.shape}; this model takes (batch, {self.input_shape[0]}, "
                              f"{self.input_shape[1]})")
-        if not len(x):
-            return np.empty((0, *self.output_shape), dtype=np.float32)
-        return self._run(np.ascontiguousarray(x, dtype=np.float32))
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if len(x) <= self.chunk:
+            return self._run(x) if len(x) else np.empty((0, *self.output_shape), dtype=np.float32)
+        out = np.empty((len(x), *self.output_shape), dtype=np.float32)
+        for start in range(0, len(x), self.chunk):
+            out[start: start + self.chunk] = self._run(x[start: start + self.chunk])
+        return out
 
     def describe(self) -> str:
         notes = "; ".join(self.notes)

@@ -5,9 +5,12 @@ rewrites of that network cut the time most (bench/bench_inference.py measures ea
 - the input transform runs in numpy: one vectorised arcsinh pass in place of the eight
   elementwise kernels the exported formula costs ONNX Runtime (its Log and Sign are slow),
   writing the zero-padded input straight into the layout the first convolution wants;
-- the first, strided convolution (kernel K, stride S) becomes a stride-1 convolution of
-  kernel ceil(K / S) over S times more channels (space-to-depth: channel c*S + s holds
-  samples s, s + S, ...), which avoids the im2col of a strided kernel;
+- the first, strided convolution (kernel K, stride S) becomes a stride-1 convolution over
+  F times more channels (space-to-depth: channel c*F + r holds samples r, r + F, ...), which
+  avoids the im2col of a strided kernel; with F = 2S it computes the two inputs of each
+  window of the max pool that follows (ReLU, MaxPool(2, 2)) side by side as two groups of
+  channels, and a max of the two groups replaces the pool ("phase-pooled"): twice the
+  output channels fill ONNX Runtime's 16-wide blocks on this CPU, and the pool is gone;
 - every BatchNorm is folded into the convolution before it; for ONNX Runtime the
   convolutions run as 2-D ones over a height of 1 (`planar`), for which it has blocked
   (NCHWc) kernels.
@@ -28,7 +31,7 @@ from torch import nn
 
 from fault_monitor.classifiers.dcnn import DCNN
 
-LOWERING_VERSION = "1"   # part of the cache key: bump when the lean form changes
+LOWERING_VERSION = "2"   # part of the cache key: bump when the lean form changes
 
 
 class NotLowerable(ValueError):
@@ -152,24 +155,64 @@ def _conv1d(weight: torch.Tensor, bias: torch.Tensor, padding: int, stride: int 
     return conv
 
 
-def _first_conv(conv: nn.Conv1d, bn: nn.BatchNorm1d | None, window: int,
-                fold_stride: bool) -> tuple[nn.Conv1d, int, int]:
-    """The first convolution on the front end's padded input: (conv, samples S folded per position, positions Z).
+class PhaseMax(nn.Module):
+    """Max over `phases` equal channel groups: a max pool of kernel = stride = phases whose inputs
+    the phase-pooled first convolution computed side by side as channels."""
 
-    fold_stride: space-to-depth (S = the stride); else the strided convolution as it is (S = 1)."""
+    def __init__(self, phases: int) -> None:
+        super().__init__()
+        self.phases = phases
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        group = y.shape[1] // self.phases
+        out = y[:, :group]
+        for p in range(1, self.phases):
+            out = torch.maximum(out, y[:, p * group: (p + 1) * group])
+        return out
+
+
+def _pooled_phases(conv: nn.Conv1d, window: int, after: list[nn.Module]) -> int:
+    """P when the first convolution is followed by ReLU and a max pool of kernel = stride = P that
+    covers every output position; else 1 (no phase pooling)."""
+    if len(after) < 2 or not isinstance(after[0], nn.ReLU) or not isinstance(after[1], nn.MaxPool1d):
+        return 1
+    pool = after[1]
+    kernel, stride, padding = (v[0] if isinstance(v, tuple) else v for v in (pool.kernel_size, pool.stride,
+                                                                            pool.padding))
+    length = (window + 2 * conv.padding[0] - conv.kernel_size[0]) // conv.stride[0] + 1
+    if kernel != stride or kernel < 2 or padding or pool.dilation not in (1, (1,)) or pool.return_indices:
+        return 1
+    return kernel if not pool.ceil_mode or length % kernel == 0 else 1
+
+
+def _first_block(conv: nn.Conv1d, bn: nn.BatchNorm1d | None, window: int, form: str,
+                 phases: int) -> tuple[list[nn.Module], int, int]:
+    """The first convolution on the front end's padded input: (layers, samples F folded per position, positions Z).
+
+    "strided": the convolution as it is (F = 1). "space-to-depth": F = S, a stride-1 convolution of
+    ceil(K / S) taps over C*S channels. "phase-pooled" (phases P > 1): F = P*S, P output positions
+    per folded position as P groups of channels, then PhaseMax in place of the max pool."""
     _check_conv(conv)
     weight, bias = _folded(conv, bn)
     (kernel,), (stride,), (padding,) = conv.kernel_size, conv.stride, conv.padding
-    if not fold_stride:
-        return _conv1d(weight, bias, 0, stride), 1, window + 2 * padding
-    taps = math.ceil(kernel / stride)                       # kernel padded with zero taps to taps * S
-    length = (window + 2 * padding - kernel) // stride + 1  # output positions, as torch computes them
-    blocks = length + taps - 1
-    weight = nn.functional.pad(weight, (0, taps * stride - kernel))
+    length = (window + 2 * padding - kernel) // stride + 1   # output positions, as torch computes them
+    if form == "strided":
+        return [_conv1d(weight, bias, 0, stride)], 1, window + 2 * padding
+    phases = phases if form == "phase-pooled" else 1
+    fold = phases * stride
+    taps = math.ceil(((phases - 1) * stride + kernel) / fold)
     out_channels, in_channels, _ = weight.shape
-    # folded[o, c*S + s, j] = weight[o, c, j*S + s]
-    folded = weight.view(out_channels, in_channels, taps, stride).permute(0, 1, 3, 2)
-    return _conv1d(folded.reshape(out_channels, in_channels * stride, taps), bias, 0), stride, blocks
+    groups = []
+    for p in range(phases):   # group p: output position P*t + p, i.e. the kernel shifted by p*S samples
+        shifted = weight.new_zeros(out_channels, in_channels, taps * fold)
+        shifted[:, :, p * stride: p * stride + kernel] = weight
+        # folded[o, c*F + r, j] = shifted[o, c, j*F + r]
+        groups.append(shifted.view(out_channels, in_channels, taps, fold).permute(0, 1, 3, 2))
+    folded = torch.cat(groups).reshape(phases * out_channels, in_channels * fold, taps)
+    layers: list[nn.Module] = [_conv1d(folded, bias.repeat(phases), 0)]
+    if phases > 1:
+        layers += [nn.ReLU(), PhaseMax(phases)]
+    return layers, fold, length // phases + taps - 1
 
 
 def _pool(pool: nn.MaxPool1d) -> nn.MaxPool1d:
@@ -188,29 +231,29 @@ def _layers(features: nn.Module) -> list[nn.Module]:
     return flat
 
 
-def _lower_features(layers: list[nn.Module], window: int, fold_stride: bool) -> tuple[nn.Sequential, int, int, int]:
-    """Lean 1-D layers; also the first convolution's padding, stride and blocks for the front end."""
-    lean: list[nn.Module] = []
-    first: tuple[int, int, int] | None = None
-    i = 0
+def _lower_features(layers: list[nn.Module], window: int, form: str) -> tuple[nn.Sequential, int, int, int]:
+    """Lean 1-D layers; also the first convolution's padding, fold and positions for the front end."""
+    first = next((i for i, layer in enumerate(layers) if isinstance(layer, nn.Conv1d)), None)
+    if first is None:
+        raise NotLowerable("no convolution in features")
+    if any(not isinstance(layer, (nn.Dropout, nn.Identity)) for layer in layers[:first]):
+        raise NotLowerable("a layer before the first convolution")
+    conv = layers[first]
+    bn = layers[first + 1] if first + 1 < len(layers) and isinstance(layers[first + 1], nn.BatchNorm1d) else None
+    i = first + (2 if bn is not None else 1)
+    phases = _pooled_phases(conv, window, layers[i:]) if form == "phase-pooled" else 1
+    lean, fold, blocks = _first_block(conv, bn, window, form, phases)
+    i += 2 if phases > 1 else 0
     while i < len(layers):
         layer = layers[i]
-        following = layers[i + 1] if i + 1 < len(layers) else None
-        bn = following if isinstance(following, nn.BatchNorm1d) else None
+        bn = layers[i + 1] if i + 1 < len(layers) and isinstance(layers[i + 1], nn.BatchNorm1d) else None
         if isinstance(layer, nn.Conv1d):
-            if first is None:
-                conv, stride, blocks = _first_conv(layer, bn, window, fold_stride)
-                first = (layer.padding[0], stride, blocks)
-                lean.append(conv)
-            else:
-                _check_conv(layer)
-                if layer.stride != (1,):
-                    raise NotLowerable(f"a strided convolution after the first: {layer}")
-                lean.append(_conv1d(*_folded(layer, bn), layer.padding[0]))
+            _check_conv(layer)
+            if layer.stride != (1,):
+                raise NotLowerable(f"a strided convolution after the first: {layer}")
+            lean.append(_conv1d(*_folded(layer, bn), layer.padding[0]))
             i += 2 if bn is not None else 1
             continue
-        if first is None:
-            raise NotLowerable(f"{type(layer).__name__} before the first convolution")
         if isinstance(layer, nn.ReLU):
             lean.append(nn.ReLU())
         elif isinstance(layer, nn.MaxPool1d):
@@ -218,15 +261,18 @@ def _lower_features(layers: list[nn.Module], window: int, fold_stride: bool) -> 
         elif not isinstance(layer, (nn.Dropout, nn.Identity)):
             raise NotLowerable(f"a {type(layer).__name__} layer in features")
         i += 1
-    if first is None:
-        raise NotLowerable("no convolution in features")
-    return nn.Sequential(*lean), *first
+    return nn.Sequential(*lean), conv.padding[0], fold, blocks
 
 
-def lower(module: nn.Module, input_shape: tuple[int, int], fold_stride: bool = True) -> Lowered:
+FIRST_FORMS = ("phase-pooled", "space-to-depth", "strided")
+
+
+def lower(module: nn.Module, input_shape: tuple[int, int], first: str = "phase-pooled") -> Lowered:
     """The lean form of a DCNN in eval mode; NotLowerable says why a module has none.
 
-    fold_stride=False keeps the first convolution strided (the benchmark's comparison)."""
+    first: the form of the first convolution (_first_block); the others are the benchmark's comparison."""
+    if first not in FIRST_FORMS:
+        raise ValueError(f"first={first!r}; expected one of {FIRST_FORMS}")
     if not isinstance(module, DCNN):
         raise NotLowerable(f"{type(module).__name__} is not a DCNN")
     if module.training:
@@ -234,11 +280,13 @@ def lower(module: nn.Module, input_shape: tuple[int, int], fold_stride: bool = T
     channels, window = input_shape
     if (channels, window) != (module.in_channels, module.window):
         raise NotLowerable(f"input shape {input_shape} differs from the DCNN's ({module.in_channels}, {module.window})")
-    features, padding, stride, blocks = _lower_features(_layers(module.features), window, fold_stride)
+    features, padding, fold, blocks = _lower_features(_layers(module.features), window, first)
     std = module.std.detach().double().numpy()
     front = FrontEnd.build(module.mean.detach().double().numpy(), std, bool(module.compress), window, padding,
-                           stride, blocks)
+                           fold, blocks)
     network = LeanNetwork(features, copy.deepcopy(module.head)).eval().requires_grad_(False)
-    first = f"space-to-depth x{stride}" if fold_stride else "strided first convolution"
-    summary = f"numpy front end, {first}, BatchNorm folded"
-    return Lowered(front=front, network=network, planar=network.as_planar(), summary=summary)
+    pooled = any(isinstance(layer, PhaseMax) for layer in features)
+    form = {"strided": "strided first convolution", "space-to-depth": f"space-to-depth x{fold}"}.get(
+        first, f"space-to-depth x{fold}" + (", first max pool by phases" if pooled else ""))
+    return Lowered(front=front, network=network, planar=network.as_planar(),
+                   summary=f"numpy front end, {form}, BatchNorm folded")
