@@ -63,6 +63,15 @@ class LoadedModel:
     spec: InputSpec
     observability: ObservabilityConfig
     log_prior: np.ndarray | None        # alpha * log(class prior): the operating point (None: raw network)
+    backend: object | None = None       # fault_monitor.inference backend once `use_backend` chose one
+
+    def use_backend(self, prefer: str = "auto", threads: int = 1) -> str:
+        """Run inference through the fastest backend reproducing the module (inference/); its description."""
+        from fault_monitor.inference import InferenceBackend
+
+        self.backend = InferenceBackend.for_module(self.module, self.model_id, (self.spec.channels, self.window),
+                                                   prefer=prefer, threads=threads)
+        return self.backend.describe()
 
     @property
     def window(self) -> int:
@@ -81,6 +90,8 @@ class LoadedModel:
         return list(self.meta.get("joint_names") or [])
 
     def logits(self, x: np.ndarray) -> np.ndarray:
+        if self.backend is not None:
+            return self.backend.logits(x)
         with torch.inference_mode():
             return self.module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
 

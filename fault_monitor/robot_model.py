@@ -15,6 +15,7 @@ arm's rating, NaN or negative masses and inertias, friction or armature of the w
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,8 +82,12 @@ class RobotModel:
         return np.array(pin.computeGeneralizedGravity(self.model, self.model.createData(), np.asarray(q, float)))
 
 
-def read_urdf(description: str | Path | None) -> tuple[str, str]:
-    """(URDF text, source) from None (the shipped URDF), a file path, or URDF text itself."""
+def read_urdf(description: str | Path | None, source: str | None = None) -> tuple[str, str]:
+    """(URDF text, source) from None (the shipped URDF), a file path, or URDF text itself.
+
+    With `source` (e.g. a topic name) the description is always the text itself."""
+    if source is not None:
+        return str(description or ""), source
     if description is None or (isinstance(description, str) and not description.strip()):
         path = share_path(DEFAULT_URDF)
         return path.read_text(), str(path)
@@ -99,11 +104,15 @@ def read_urdf(description: str | Path | None) -> tuple[str, str]:
 
 
 def build_robot_model(description: str | Path | None, joints: tuple[str, ...] | list[str],
-                      parameters: RobotParameters = RobotParameters()) -> RobotModel:
-    """The monitor's model of the arm; raises RobotModelError naming what is wrong."""
-    text, source = read_urdf(description)
+                      parameters: RobotParameters = RobotParameters(), source: str | None = None) -> RobotModel:
+    """The monitor's model of the arm; raises RobotModelError naming what is wrong.
+
+    `source` names where URDF text came from (a topic); without it a description that does
+    not start with '<' is a file path."""
+    text, source = read_urdf(description, source)
     if "<robot" not in text:
         raise RobotModelError(f"{source}: not URDF (no <robot> element)")
+    _check_inertial_numbers(text, source)
     try:
         full = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
@@ -148,3 +157,34 @@ def _check_inertias(model: pin.Model, source: str) -> None:
             raise RobotModelError(f"{where}: NaN or infinite inertia")
         if np.linalg.eigvalsh(0.5 * (rotational + rotational.T)).min() < -1e-12:
             raise RobotModelError(f"{where}: inertia matrix is not positive semi-definite")
+
+
+INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _check_inertial_numbers(text: str, source: str) -> None:
+    """Every <inertial> number must parse and be finite (urdfdom only logs bad ones and goes on)."""
+    try:
+        root = ElementTree.fromstring(text)
+    except ElementTree.ParseError as exc:
+        raise RobotModelError(f"{source}: not valid XML ({exc})") from None
+    if root.tag != "robot":
+        raise RobotModelError(f"{source}: not URDF (root element <{root.tag}>)")
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        where = f"{source}: link {link.get('name')}"
+        mass = inertial.find("mass")
+        inertia = inertial.find("inertia")
+        texts = [("mass", mass.get("value") if mass is not None else None)]
+        texts += [(k, inertia.get(k) if inertia is not None else None) for k in INERTIA_KEYS]
+        for name, value in texts:
+            try:
+                number = float(value)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                raise RobotModelError(f"{where}: {name} = {value!r} is not a number") from None
+            if not math.isfinite(number):
+                raise RobotModelError(f"{where}: {name} is NaN or infinite")
+            if name == "mass" and number < 0:
+                raise RobotModelError(f"{where}: mass {number} must be >= 0")

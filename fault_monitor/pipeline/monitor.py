@@ -65,6 +65,8 @@ class MonitorPipeline:
         tolerance = config.jump_tolerance
         self.streams = {s: StreamBuffer(s, self.joints, self.capacity, tolerance) for s in STREAMS}
         self.features = FeatureStage(self.spec, robot, len(self.joints), self.capacity)
+        if model.backend is None:
+            model.use_backend(threads=config.threads)
         self.classifier = ClassifierStage(model, self.spec)
         self.tracker = Tracker(len(self.joints), config.debounce, config.confidence_threshold)
         self._queued: dict[str, tuple[list[bytes], list[int]]] = {s: ([], []) for s in STREAMS}

@@ -84,6 +84,7 @@ class MonitorNode(Node):
         self.create_subscription(JointState, values["joint_states_topic"], self._on_joint_states, INPUT_QOS, raw=True)
         self.create_subscription(JointState, values["joint_commands_topic"], self._on_joint_commands, INPUT_QOS,
                                  raw=True)
+        self.robot_description_topic = str(values["robot_description_topic"])
         if model.spec.kind == "residual" and not values["robot_description"]:
             self.create_subscription(String, values["robot_description_topic"], self._on_robot_description,
                                      DESCRIPTION_QOS)
@@ -116,7 +117,8 @@ class MonitorNode(Node):
 
     def _on_robot_description(self, msg: String) -> None:
         try:
-            robot = build_robot_model(msg.data, self.pipeline.joints, self.robot_parameters)
+            robot = build_robot_model(msg.data, self.pipeline.joints, self.robot_parameters,
+                                      source=f"/{self.robot_description_topic.lstrip('/')}")
         except RobotModelError as exc:
             self.diagnostics_task.robot_problem = str(exc)
             self.get_logger().error(f"/robot_description refused, keeping the model in use: {exc}")

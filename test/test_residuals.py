@@ -1,0 +1,85 @@
+"""The residual front end on the real simulator: what each residual reacts to, and what it cannot see."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fault_monitor.labels import get_label
+from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualFilter
+from fault_monitor.robot_model import RobotParameters, build_robot_model
+from sim_joint.faults import nominal_fault
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import ArmSimulator, ScheduledFault, SimConfig
+
+ONSET = 1500
+STEADY = slice(3000, 5000)    # well after the onset: the estimator has settled
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=1.5))
+
+
+def run(robot, code=None, joint=0, seed=1):
+    schedule = [] if code is None else [ScheduledFault(ONSET / 1000, joint, nominal_fault(
+        get_label(code), float(robot.torque_limit[joint])))]
+    out = ArmSimulator(SimConfig(payload_kg=1.5, seed=seed), schedule=schedule).run(5000)
+    return out, ResidualFilter(robot).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
+
+
+def test_blocks_of_any_size_give_the_same_residuals(robot):
+    out, whole = run(robot, "F2", 2)
+    f = ResidualFilter(robot)
+    parts = [f.process(out["q_sensor"][s:s + 37], out["v_sensor"][s:s + 37], out["tau_meas"][s:s + 37])
+             for s in range(0, 5000, 37)]
+    for name in ("r_m", "jump", "offset", "offset_std", "gain", "gain_std"):
+        assert np.array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name)), name
+    assert not whole.valid[:WARM_UP_SAMPLES].any() and whole.valid[WARM_UP_SAMPLES:].all()
+
+
+def test_healthy_arm_leaves_the_model_residual_at_noise_level(robot):
+    _, b = run(robot)
+    assert np.abs(b.r_m[STEADY].mean(axis=0)).max() < 0.01
+    assert np.abs(b.jump[WARM_UP_SAMPLES:]).max() < math.radians(0.01)
+
+
+@pytest.mark.parametrize("code, span", [("F4", STEADY), ("F6", STEADY), ("F7", slice(ONSET + 100, ONSET + 400))])
+def test_actuator_faults_leave_the_model_residual_alone(robot, code, span):
+    """r_m uses the measured torque: whatever the actuator does, the dynamics hold (until a limp
+    joint falls into its mechanical stop: that contact torque is a real external torque)."""
+    _, healthy = run(robot)
+    _, faulty = run(robot, code, 2)
+    assert np.abs(faulty.r_m[span].mean(axis=0) - healthy.r_m[span].mean(axis=0)).max() < 0.02
+    assert np.abs(np.degrees(faulty.offset[span].mean(axis=0))).max() < 0.6
+
+
+@pytest.mark.parametrize("joint", [1, 2, 3])
+def test_a_sensor_offset_is_estimated_on_its_own_joint(robot, joint):
+    out, b = run(robot, "F2", joint)
+    offset = np.degrees(b.offset[STEADY].mean(axis=0))
+    assert offset[joint] == pytest.approx(-2.0, abs=0.5)             # the estimate is q - y = -f_b
+    assert np.abs(np.delete(offset, joint)).max() < 0.6               # not blamed on a neighbour
+    assert np.degrees(b.jump[ONSET]) [joint] == pytest.approx(2.0, abs=0.05)   # the onset: a step no velocity explains
+
+
+@pytest.mark.parametrize("joint", [0, 5])
+def test_an_offset_on_a_joint_the_dynamics_ignore_leaves_no_trace(robot, joint):
+    """shoulder_joint's angle never enters the dynamics; the payload sits on wrist3_joint's axis."""
+    _, healthy = run(robot)
+    _, b = run(robot, "F2", joint)
+    assert np.abs(b.r_m[STEADY] - healthy.r_m[STEADY]).max() < 0.02
+    assert np.degrees(b.offset_std[STEADY, joint]).min() > 4.0         # the estimator keeps its prior: unknown
+
+
+def test_a_sensor_gain_is_estimated_as_kappa(robot):
+    _, b = run(robot, "F1", 0)
+    assert b.gain[STEADY, 0].mean() == pytest.approx(1 / 0.85 - 1, abs=0.03)
+
+
+def test_robot_model_changes_the_residual(robot):
+    """The payload the controller was told matters: a wrong payload shows in r_m."""
+    out, _ = run(robot)
+    wrong = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=0.0))
+    b = ResidualFilter(wrong).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
+    assert np.abs(b.r_m[STEADY].mean(axis=0)).max() > 0.1
