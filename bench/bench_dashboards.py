@@ -91,8 +91,12 @@ def clients_worker(args: list[str]) -> int:
 
 
 # -- the bench ------------------------------------------------------------------------------
+DASHBOARD_STATUSES = ("dashboard_bridge: clients", "dashboard: page")
+
+
 class LatencyListener:
-    """Collects the monitor's latency_ms per /fault_label message with its arrival time."""
+    """Collects the monitor's latency_ms per /fault_label message with its arrival time, and the
+    dashboards' latest own status from /diagnostics (drops, refusals)."""
 
     def __init__(self) -> None:
         import rclpy
@@ -102,8 +106,10 @@ class LatencyListener:
         rclpy.init()
         self.node = rclpy.create_node("bench_dashboards_listener")
         self.samples: list[tuple[float, float]] = []
+        self.dashboards: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "fault_label", self._on_label,
                                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, 10)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -124,6 +130,11 @@ class LatencyListener:
         values = {kv.key: kv.value for kv in msg.status[0].values}
         if values.get("state") in ("classified", "low_confidence"):
             self.samples.append((time.monotonic(), float(values["latency_ms"])))
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.name in DASHBOARD_STATUSES:
+                self.dashboards[status.name] = {kv.key: kv.value for kv in status.values}
 
     def between(self, begin: float, end: float) -> list[float]:
         return [latency for t, latency in self.samples if begin <= t < end]
@@ -266,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             wait_for_labels(listener, procs["monitor"], logs)
             phases = Phases(listener, procs)
             run_segments(args, phases, domain.env, ports)
+            dashboards = dict(listener.dashboards)
         finally:
             if listener is not None:
                 listener.close()
@@ -276,14 +288,19 @@ def main(argv: list[str] | None = None) -> int:
     print_table(rows)
     verdict = "meets" if ratio <= GOAL else "misses"
     load = [round(load_before[0], 2), round(os.getloadavg()[0], 2)]
+    bridge = dashboards.get(DASHBOARD_STATUSES[0], {})
+    losses = {k: int(bridge.get(k, 0)) for k in ("dropped", "reader_overflows", "sent")}
     print(f"\n/fault_label latency p99 with {args.clients} bridge + {args.clients} page clients / without: "
-          f"{ratio:.2f} ({verdict} the goal <= {GOAL:.2f}); 1-min load average {load[0]} before, {load[1]} after")
+          f"{ratio:.2f} ({verdict} the goal <= {GOAL:.2f}); 1-min load average {load[0]} before, {load[1]} after; "
+          f"bridge: {losses['sent']} messages sent, {losses['dropped']} dropped for slow clients, "
+          f"{losses['reader_overflows']} reader overflows")
     write_results("bench_dashboards", rows, {
         "p99_ratio_with_over_without": round(ratio, 3), "goal": GOAL, "clients_per_dashboard": args.clients,
         "seconds_with_clients": args.seconds, "segments": args.segments, "bridge_decimate_hz": args.decimate_hz,
         "dashboards_niceness": 19 if args.niceness is None else args.niceness,
         "bridge_topics": "default (/fault_label, /diagnostics, /joint_states, /joint_commands, /fault_truth)",
-        "model": args.model or "shipped models/dcnn.pt", "load_average_1min_before_after": load})
+        "model": args.model or "shipped models/dcnn.pt", "load_average_1min_before_after": load,
+        "bridge_counters_at_end": losses})
     return 0
 
 

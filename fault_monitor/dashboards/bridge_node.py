@@ -31,6 +31,10 @@ from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_
 
 
 _topic_list = string_list("topic names")
+# Messages a topic's reader holds until the server's loop takes them (every 10 ms): a second of a
+# 1 kHz stream, as the loop runs niced and a busy machine can hold it off for a while (a bench
+# at load 9 saw 100 overflow).
+READER_DEPTH = 1000
 
 PARAMETERS = [
     ParamSpec("port", 8765, "TCP port on 127.0.0.1 (0: any free port, logged)", in_range(0, 65535), read_only=True),
@@ -137,7 +141,8 @@ class DashboardBridgeNode(Node):
         if topic not in self._advertised:
             return
         if viewers and topic not in self._readers:
-            qos = subscription_qos(self.get_publishers_info_by_topic(topic), best_effort=topic in self.plan.decimated)
+            qos = subscription_qos(self.get_publishers_info_by_topic(topic), depth=READER_DEPTH,
+                                   best_effort=topic in self.plan.decimated)
             if qos is None:
                 return  # nobody publishes it yet: the QoS to match is unknown
             channel_id, type_name = self._advertised[topic]
