@@ -36,14 +36,10 @@ from fault_monitor.robot_model import RobotModelError, RobotParameters, build_ro
 from fault_monitor.ros.fault_label import fault_label_message
 from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.ros.monitor_parameters import PARAMETERS, RUNTIME
+from fault_monitor.ros.qos import DIAGNOSTICS_QOS, FAULT_LABEL_QOS, JOINT_INPUT_QOS
 from fault_monitor.ros.params import declare, first_problem, handle_help, reject_reason
 from fault_monitor.ros.run import StartupError, run_node
 
-# Reliable, like sim_joint and ros2_control's joint_state_broadcaster; deep enough to ride
-# out a scheduling hiccup at 1 kHz without the middleware dropping samples.
-INPUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-# Reliable, 5 s of hops at 50 ms: a dashboard that joins late still gets the recent labels.
-OUTPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 DESCRIPTION_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -79,11 +75,12 @@ class MonitorNode(Node):
         self.robot_name = str(values["robot_name"])
         self.executor_kind = str(values["executor"])
         self.diagnostics_task = DiagnosticsTask(self.get_name(), self.robot_name, self.pipeline, robot)
-        self.label_pub = self.create_publisher(DiagnosticArray, "fault_label", OUTPUT_QOS)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", OUTPUT_QOS)
-        self.create_subscription(JointState, values["joint_states_topic"], self._on_joint_states, INPUT_QOS, raw=True)
-        self.create_subscription(JointState, values["joint_commands_topic"], self._on_joint_commands, INPUT_QOS,
+        self.label_pub = self.create_publisher(DiagnosticArray, "fault_label", FAULT_LABEL_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self.create_subscription(JointState, values["joint_states_topic"], self._on_joint_states, JOINT_INPUT_QOS,
                                  raw=True)
+        self.create_subscription(JointState, values["joint_commands_topic"], self._on_joint_commands,
+                                 JOINT_INPUT_QOS, raw=True)
         self.robot_description_topic = str(values["robot_description_topic"])
         if model.spec.kind == "residual" and not values["robot_description"]:
             self.create_subscription(String, values["robot_description_topic"], self._on_robot_description,
@@ -149,9 +146,6 @@ class MonitorNode(Node):
                 return SetParametersResult(successful=False, reason=reason)
             if p.name in RUNTIME:
                 changes[RUNTIME[p.name]] = p.value
-            elif p.name == "robot_name":
-                self.robot_name = str(p.value)
-                self.diagnostics_task.hardware_id = self.robot_name
         if changes:
             self.pipeline.config = dataclasses.replace(self.pipeline.config, **changes)
             self.pipeline.tracker.debounce = self.pipeline.config.debounce

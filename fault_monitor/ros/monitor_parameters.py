@@ -11,21 +11,6 @@ DEFAULT_JOINTS = ["shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_j
                   "wrist3_joint"]
 
 
-def _int_range(low: int, high: int):
-    def check(value: object) -> str | None:
-        ok = isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
-        return None if ok else f"must be an integer in [{low}, {high}], got {value!r}"
-    return check
-
-
-def _finite_range(low: float, high: float):
-    def check(value: object) -> str | None:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
-            and low <= value <= high
-        return None if ok else f"must be a finite number in [{low}, {high}], got {value!r}"
-    return check
-
-
 def _joint_list(value: object) -> str | None:
     names = list(value)  # type: ignore[arg-type]
     if not names or any(not n for n in names):
