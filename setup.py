@@ -13,7 +13,7 @@ EXECUTABLES = {
     "train": "fault_monitor.train:main",
     "evaluate": "fault_monitor.evaluate:main",
     "record": "fault_monitor.ros.record_node:main",
-    "replay": "fault_monitor.replay:main",
+    "replay": "fault_monitor.replay.cli:main",
     "generate_bags": "fault_monitor.generate_bags:main",
     "dashboard_bridge": "fault_monitor.dashboards.bridge_node:main",
     "dashboard": "fault_monitor.dashboards.status_page_node:main",

@@ -69,12 +69,14 @@ class ScoreReport:
                          f"{'yes' if e.detected else 'NO':>9s} "
                          f"{delay:>9s}" + ("" if e.detected or not e.first_label else f"  (said {e.first_label})"))
         detected = sum(e.detected for e in self.events)
+        accuracy = (f"label accuracy {100 * self.accuracy:.1f} % of {self.hops_scored} hops "
+                    f"(outside {self.settle_ms:.0f} ms after each change)" if self.hops_scored
+                    else "label accuracy: no hop scored (no debounced label outside the settling times)")
         lines.append(f"detected {detected}/{len(self.events)} faults; false alarms: {len(self.false_alarms)}; "
-                     f"label accuracy {100 * self.accuracy:.1f} % of {self.hops_scored} hops "
-                     f"(outside {self.settle_ms:.0f} ms after each change)")
+                     + accuracy)
         for fa in self.false_alarms[:10]:
-            lines.append(f"  false alarm: {fa.joint} said {fa.predicted} at {(fa.stamp_ns - self.origin_ns) / 1e9:.3f} s "
-                         f"(truth {fa.truth})")
+            at_s = (fa.stamp_ns - self.origin_ns) / 1e9
+            lines.append(f"  false alarm: {fa.joint} said {fa.predicted} at {at_s:.3f} s (truth {fa.truth})")
         return "\n".join(lines)
 
 

@@ -1,5 +1,13 @@
 """Every shipped bag replayed through the monitor's pipeline with the shipped model: the labels
-match /fault_truth as recorded in bags/expected.json (tools/bag_expectations.py)."""
+match /fault_truth as recorded in bags/expected.json (tools/bag_expectations.py, which
+regenerates it from whatever model is shipped).
+
+Tolerances (the replay itself is deterministic; they cover numerical differences between
+machines and inference back ends, which can move a borderline window by one hop):
+  - a fault recorded as detected stays detected, at most DELAY_TOLERANCE_MS later;
+  - accuracy at most ACCURACY_TOLERANCE lower;
+  - at most FALSE_ALARM_TOLERANCE more false alarms (none on the healthy soak).
+"""
 
 import json
 
@@ -8,12 +16,13 @@ import pytest
 from conftest import REPO
 
 from fault_monitor.model_io import load_model
-from fault_monitor.pipeline import PipelineConfig
-from fault_monitor.replay import replay_offline
+from fault_monitor.replay import ReplayOptions, replay_offline
 
 EXPECTED = json.loads((REPO / "bags" / "expected.json").read_text())
-DELAY_TOLERANCE_MS = 250      # one debounce hop of slack per fault
+DELAY_TOLERANCE_MS = 250      # five hops
 ACCURACY_TOLERANCE = 0.02
+FALSE_ALARM_TOLERANCE = 1
+REGENERATE = "rerun `.venv/bin/python tools/bag_expectations.py`"
 
 
 @pytest.fixture(scope="module")
@@ -24,20 +33,23 @@ def model():
 @pytest.mark.parametrize("bag", sorted(EXPECTED))
 def test_bag_replays_as_expected(bag, model):
     expected = EXPECTED[bag]
-    assert expected["model_id"] == model.model_id, "bags/expected.json is for another model: rerun tools/bag_expectations.py"
-    config = PipelineConfig(joints=tuple(model.meta["joint_names"]), threads=2)
-    report, score = replay_offline(REPO / "bags" / bag, None, model, config, {}, {}, timeline=False)
+    assert expected["model_id"] == model.model_id, f"bags/expected.json is for {expected['model_id']}, the " \
+        f"shipped model is {model.model_id}: {REGENERATE}"
+    report, score = replay_offline(REPO / "bags" / bag, model, ReplayOptions(timeline=False))
     assert report.read["complete"] and not report.read["damage"]
-    assert len(score.events) == len(expected["events"])
+    assert report.payload["kg"] == expected["payload_kg"], f"{bag}: payload changed: {REGENERATE}"
+    assert report.hops["total"] == expected["hops"]
+    assert [(e.joint, e.label) for e in score.events] == [(e["joint"], e["label"]) for e in expected["events"]]
     for got, want in zip(score.events, expected["events"]):
-        assert (got.joint, got.label) == (want["joint"], want["label"])
         if want["detected"]:
             assert got.detected, f"{bag}: {want['label']} on {want['joint']} at {want['onset_s']} s no longer detected"
-            assert got.delay_ms <= want["delay_ms"] + DELAY_TOLERANCE_MS
-    assert score.accuracy >= expected["accuracy"] - ACCURACY_TOLERANCE
-    assert len(score.false_alarms) <= expected["false_alarms"]
+            assert got.delay_ms <= want["delay_ms"] + DELAY_TOLERANCE_MS, (bag, want)
+    if expected["accuracy"] is not None:
+        assert score.accuracy >= expected["accuracy"] - ACCURACY_TOLERANCE
+    tolerance = 0 if bag == "healthy_soak.mcap" else FALSE_ALARM_TOLERANCE
+    assert len(score.false_alarms) <= expected["false_alarms"] + tolerance
 
 
-def test_the_healthy_soak_raises_no_alarm(model):
+def test_the_healthy_soak_raises_no_alarm():
     assert EXPECTED["healthy_soak.mcap"]["false_alarms"] == 0
     assert EXPECTED["healthy_soak.mcap"]["accuracy"] >= 0.99

@@ -98,6 +98,8 @@ def test_bag_holds_the_simulated_streams_and_the_schedule(scenario_file, tmp_pat
         channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}
     assert "transient_local" in channels["/fault_truth"].metadata["offered_qos_profiles"]
     assert "depth: 100" in channels["/joint_states"].metadata["offered_qos_profiles"]
+    _, report = read_bag(out / "three_seconds.mcap", topics=[])
+    assert report.rosbag2_metadata()["custom_data"]["payload_kg"] == "1"   # what replay gives the residual model
 
 
 def test_same_scenario_gives_the_same_bytes(scenario_file, tmp_path):
@@ -229,7 +231,9 @@ def test_shipped_bags_exist_fit_and_carry_their_schedules():
         assert counts["/joint_states"] == counts["/joint_commands"] == scenario.num_samples
         messages, report = read_bag(path, topics=["/fault_truth"])
         assert report.complete and not report.damage and not report.lost
-        assert report.rosbag2_metadata()["custom_data"]["scenario"] == scenario.name
+        custom = report.rosbag2_metadata()["custom_data"]
+        assert custom["scenario"] == scenario.name
+        assert custom["payload_kg"] == f"{scenario.payload_kg:g}", f"{path}: no payload in its metadata: `make bags`"
         samples = [(m.log_time_ns - SIM_EPOCH_NS) // MS for m in messages]
         due = {0, *range(1000, scenario.num_samples, 1000)} | {event_sample(e.time_s) for e in scenario.schedule}
         assert set(samples) == due and samples == sorted(samples)

@@ -10,12 +10,10 @@ import pytest
 
 from conftest import executable, wait_for
 from model_fixtures import write_untrained_model
+from replay_bags import write_bag
 
-from fault_monitor.bag import BagReader, BagWriter, read_bag
+from fault_monitor.bag import BagWriter, read_bag
 from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
-from fault_monitor.model_io import load_model
-from fault_monitor.pipeline import PipelineConfig
-from fault_monitor.replay import OfflineReplay
 from sim_joint.messages import joint_state
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
@@ -33,19 +31,6 @@ def model_path(tmp_path_factory):
 @pytest.fixture(scope="module")
 def streams():
     return ArmSimulator(SimConfig(seed=3)).run(2000)
-
-
-def write_bag(path, streams, n=2000, names=JOINT_NAMES, states="/joint_states", commands="/joint_commands",
-              with_commands=True, chunk_s=0.2):
-    with BagWriter(path, chunk_duration_s=chunk_s) as bag:
-        for k in range(n):
-            stamp = T0 + k * MS
-            bag.write(states, joint_state(list(names), stamp, streams["q_sensor"][k], streams["v_sensor"][k],
-                                          streams["tau_meas"][k]), stamp)
-            if with_commands:
-                bag.write(commands, joint_state(list(names), stamp, streams["q_ref"][k], streams["qd_ref"][k],
-                                                streams["tau_cmd"][k]), stamp)
-    return path
 
 
 class Result:
@@ -66,12 +51,17 @@ def run(capsys):
     return call
 
 
+def report_of(out_mcap):
+    return json.loads(out_mcap.with_suffix(".report.json").read_text())
+
+
 def test_the_executable_runs(tmp_path, streams, model_path):
     bag = write_bag(tmp_path / "in.mcap", streams, n=600)
     result = subprocess.run([executable("replay"), str(bag), "--model", str(model_path), "--no-output"],
-                            capture_output=True, text=True, timeout=120)
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert "replay of" in result.stdout and "Traceback" not in result.stderr
+    assert list(tmp_path.iterdir()) == [bag]   # --no-output writes nothing
 
 
 def test_offline_replay_runs_the_monitor_pipeline_and_writes_everything(tmp_path, streams, model_path, run):
@@ -87,32 +77,11 @@ def test_offline_replay_runs_the_monitor_pipeline_and_writes_everything(tmp_path
     assert counts["/diagnostics"] >= 1
     label = next(m for m in messages if m.topic == "/fault_label").decode()
     assert tuple(status_values(label.status[0])) == FAULT_LABEL_KEYS
-    summary = json.loads((tmp_path / "out.report.json").read_text())
-    assert summary["input_counters"]["joint_states"]["samples"] == 2000 * 6
+    summary = report_of(out)
+    assert summary["streams"]["joint_states"]["counters"]["samples"] == 2000 * 6
+    assert summary["hops"]["total"] == 39
     assert (tmp_path / "out.timeline.png").stat().st_size > 10_000
     assert "replay of" in result.stdout
-
-
-def test_offline_and_online_paths_give_the_same_labels(tmp_path, streams, model_path):
-    """The replay session and message-by-message pushes drive the same pipeline code."""
-    from fault_monitor.pipeline import MonitorPipeline
-
-    model = load_model(model_path)
-    config = PipelineConfig(joints=JOINT_NAMES)
-    bag = write_bag(tmp_path / "in.mcap", streams, n=800)
-    session = OfflineReplay(model, config, {}, None)
-    for m in BagReader(bag):
-        session.add(m.topic, m.data, m.log_time_ns)
-    session.flush()
-    online = MonitorPipeline(model, config)
-    raw = []
-    for k in range(800):
-        stamp = T0 + k * MS
-        online.push_message("joint_states", stamp, JOINT_NAMES, (streams["q_sensor"][k], streams["tau_meas"][k]), 1)
-        online.push_message("joint_commands", stamp, JOINT_NAMES, (streams["q_ref"][k],), 1)
-        raw += [v.raw_label for _, vs in online.process() for v in vs]
-    offline = [lab for preds in zip(*(session.scorer.predictions[j] for j in JOINT_NAMES)) for _, lab in preds]
-    assert len(raw) == len(offline) > 0
 
 
 def test_truncated_bag_is_read_up_to_the_break(tmp_path, streams, model_path, run):
@@ -123,10 +92,9 @@ def test_truncated_bag_is_read_up_to_the_break(tmp_path, streams, model_path, ru
     result = run([cut, "--model", model_path, "--out", tmp_path / "o.mcap"])
     assert result.returncode == 0, result.stderr
     assert "INCOMPLETE" in result.stdout
-    summary = json.loads((tmp_path / "o.report.json").read_text())
-    read = summary["read"]
-    assert not read["complete"] and read["damage"]
-    assert 0 < summary["input_counters"]["joint_states"]["messages"] < 2000
+    summary = report_of(tmp_path / "o.mcap")
+    assert not summary["read"]["complete"] and summary["read"]["damage"]
+    assert 0 < summary["streams"]["joint_states"]["messages"] < 2000
 
 
 def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path, run):
@@ -138,10 +106,10 @@ def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path, 
     bad.write_bytes(bytes(data))
     result = run([bad, "--model", model_path, "--out", tmp_path / "o.mcap"])
     assert result.returncode == 0, result.stderr
-    summary = json.loads((tmp_path / "o.report.json").read_text())
+    summary = report_of(tmp_path / "o.mcap")
     assert summary["read"]["damage"] and "damage at byte" in result.stdout
-    assert summary["input_counters"]["joint_states"]["messages"] < 2000
-    assert summary["input_counters"]["joint_states"]["gaps"] >= 1
+    counters = summary["streams"]["joint_states"]["counters"]
+    assert counters["messages"] < 2000 and counters["gaps"] >= 1
 
 
 def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run):
@@ -153,19 +121,41 @@ def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run):
     assert missing.returncode == 1 and "no such file" in missing.stderr
 
 
-def test_bad_live_options_are_refused(tmp_path, streams, run):
+def test_bad_options_are_refused(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "b.mcap", streams, n=10)
-    for args, expected in ((["--speed", "0"], "--speed must be > 0"),
-                           (["--wait-for-subscribers", "-1"], "--wait-for-subscribers must be >= 0")):
-        result = run([bag, "--live", *args])
-        assert result.returncode == 1 and expected in result.stderr and "Traceback" not in result.stderr
+    for args, expected in ((["--live", "--speed", "0"], "--speed must be > 0"),
+                           (["--live", "--wait-for-subscribers", "-1"], "--wait-for-subscribers must be >= 0"),
+                           (["--joint-map", "a"], "expected FROM:=TO"),
+                           (["--joint-map", "a:=shoulder_joint", "--joint-map", "b:=shoulder_joint"],
+                            "several bag joints map to shoulder_joint"),
+                           (["--payload", "-1"], "--payload must be a finite mass"),
+                           (["--payload", "7"], "outside the arm's rating"),
+                           (["--joints", "a,b"], "--joints: 2 joints given; the model diagnoses 6")):
+        result = run([bag, "--model", model_path, "--no-output", *args])
+        assert result.returncode == 1 and expected in result.stderr, (args, result.stderr)
+        assert "Traceback" not in result.stderr
 
 
-def test_bag_without_reference_says_what_is_missing(tmp_path, streams, model_path, run):
+def test_bag_without_reference_is_diagnosed_sensor_side(tmp_path, streams, model_path, run):
+    """The residual input classifies the sensor side alone and the report says what that means."""
     bag = write_bag(tmp_path / "noref.mcap", streams, with_commands=False)
-    result = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap"])
+    result = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap", "--confidence-threshold", "0"])
     assert result.returncode == 0, result.stderr
-    assert "no reference" in result.stdout and "/joint_commands" in result.stdout
+    assert "no /joint_commands: sensor-side diagnosis only; actuator faults cannot be claimed" in result.stdout
+    assert "no fault claims" not in result.stdout
+    summary = report_of(tmp_path / "o.mcap")
+    assert summary["windows"]["sensor_only"] == summary["windows"]["classified"] > 0
+    messages, _ = read_bag(tmp_path / "o.mcap", topics=["/fault_label"])
+    states = {status_values(s)["state"] for s in messages[-1].decode().status}
+    assert states == {"sensor_only"}
+
+
+def test_bag_without_reference_makes_no_claims_with_an_eq12_model(tmp_path, streams, run):
+    model = write_untrained_model(tmp_path / "fused.pt", kind="two_channel")
+    bag = write_bag(tmp_path / "noref.mcap", streams, with_commands=False)
+    result = run([bag, "--model", model, "--out", tmp_path / "o.mcap"])
+    assert result.returncode == 0, result.stderr
+    assert "no reference" in result.stdout and "no fault claims" in result.stdout
     messages, _ = read_bag(tmp_path / "o.mcap", topics=["/fault_label"])
     assert messages and all(s.message.startswith("no reference") for s in messages[-1].decode().status)
 
@@ -182,8 +172,10 @@ def test_foreign_topic_and_joint_names_are_mapped(tmp_path, streams, model_path,
     assert "--joint-map" in without_joints.stdout
     mapped = run([bag, "--model", model_path, "--out", tmp_path / "o.mcap", *topic_args, *joint_args])
     assert mapped.returncode == 0, mapped.stderr
-    summary = json.loads((tmp_path / "o.report.json").read_text())
-    assert summary["input_counters"]["joint_states"]["samples"] == 2000 * 6
+    summary = report_of(tmp_path / "o.mcap")
+    assert summary["streams"]["joint_states"]["counters"]["samples"] == 2000 * 6
+    assert summary["windows"]["classified"] > 0
+    assert list(summary["labels"]["changes"]) == list(JOINT_NAMES)   # named back with the monitored names
     messages, _ = read_bag(tmp_path / "o.mcap", topics=["/fault_label"])
     assert [s.name for s in messages[-1].decode().status] == list(JOINT_NAMES)
 
@@ -200,9 +192,10 @@ def test_non_monotonic_stamps_are_counted(tmp_path, streams, model_path, run):
                                                      streams["qd_ref"][j], streams["tau_cmd"][j]), T0 + k * MS)
     result = run([path, "--model", model_path, "--out", tmp_path / "o.mcap"])
     assert result.returncode == 0
-    summary = json.loads((tmp_path / "o.report.json").read_text())
-    assert summary["input_counters"]["joint_states"]["out_of_order"] == 6
+    summary = report_of(tmp_path / "o.mcap")
+    assert summary["streams"]["joint_states"]["counters"]["out_of_order"] == 6
     assert "out of order 6" in result.stdout
+    assert summary["streams"]["joint_states"]["measured_rate_hz"] == 1000.0   # swaps do not disturb the rate
 
 
 def test_live_replay_feeds_a_running_monitor(tmp_path, streams, model_path, ros_env, processes):

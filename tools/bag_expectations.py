@@ -1,9 +1,15 @@
 """Replay every shipped bag with the shipped model and write bags/expected.json.
 
     .venv/bin/python tools/bag_expectations.py
-test/test_bags_replay.py replays the bags in CI and fails when the monitor does worse than
-recorded here: a fault it detected is missed or detected later than the tolerance, accuracy
-drops, or false alarms appear. Rerun after retraining the model or regenerating the bags.
+
+Whatever model is shipped (models/dcnn.pt): its id, input and window are recorded with the
+figures, and test/test_bags_replay.py replays the bags in CI and fails when the monitor
+does worse than recorded here, beyond the tolerances stated in that test (a detected fault
+missed or detected later, accuracy lower, more false alarms) — or when the shipped model is
+not the one recorded, with the command to rerun. Rerun after retraining the model or
+regenerating the bags. The replay is replay's own (`replay_offline`, default options, one
+torch thread; the payload from each bag's metadata), so the expectations are what a user
+of `replay bags/<bag>` sees.
 """
 
 from __future__ import annotations
@@ -15,15 +21,20 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from fault_monitor.model_io import load_model  # noqa: E402
-from fault_monitor.pipeline import PipelineConfig  # noqa: E402
-from fault_monitor.replay import replay_offline  # noqa: E402
+from fault_monitor.model_io import LoadedModel, load_model  # noqa: E402
+from fault_monitor.replay import ReplayOptions, replay_offline  # noqa: E402
+
+OPTIONS = ReplayOptions(timeline=False)
 
 
-def replay_bag(path: Path, model) -> dict:
-    config = PipelineConfig(joints=tuple(model.meta["joint_names"]), threads=2)
-    _, score = replay_offline(path, None, model, config, {}, {}, timeline=False)
-    return {"model_id": model.model_id, "accuracy": round(score.accuracy, 4),
+def expectations(path: Path, model: LoadedModel) -> dict:
+    """What replaying `path` gives, in the form bags/expected.json keeps."""
+    report, score = replay_offline(path, model, OPTIONS)
+    if score is None:
+        raise SystemExit(f"{path}: no /fault_truth: a shipped bag must carry its truth")
+    return {"model_id": model.model_id, "model_input": model.spec.kind, "window": model.window,
+            "payload_kg": report.payload["kg"], "hops": report.hops["total"],
+            "accuracy": round(score.accuracy, 4) if score.hops_scored else None,
             "false_alarms": len(score.false_alarms),
             "events": [{"joint": e.joint, "label": e.label, "onset_s": round((e.onset_ns - score.origin_ns) / 1e9, 3),
                         "detected": e.detected, "delay_ms": e.delay_ms, "first_label": e.first_label}
@@ -32,12 +43,13 @@ def replay_bag(path: Path, model) -> dict:
 
 def main() -> None:
     model = load_model()
-    out = {p.name: replay_bag(p, model) for p in sorted((REPO / "bags").glob("*.mcap"))}
+    out = {p.name: expectations(p, model) for p in sorted((REPO / "bags").glob("*.mcap"))}
     (REPO / "bags" / "expected.json").write_text(json.dumps(out, indent=2) + "\n")
     for name, r in out.items():
         detected = sum(e["detected"] for e in r["events"])
-        print(f"{name}: {detected}/{len(r['events'])} faults detected, accuracy {100 * r['accuracy']:.1f} %, "
-              f"false alarms {r['false_alarms']}")
+        accuracy = f"{100 * r['accuracy']:.1f} %" if r["accuracy"] is not None else "-"
+        print(f"{name}: {detected}/{len(r['events'])} faults detected, accuracy {accuracy}, "
+              f"false alarms {r['false_alarms']} ({r['model_id']}, payload {r['payload_kg']:g} kg)")
 
 
 if __name__ == "__main__":
