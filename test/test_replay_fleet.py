@@ -116,3 +116,13 @@ def test_a_rosbag2_directory_is_one_bag_and_names_stay_unique(tmp_path):
     assert output_stems([tmp_path / "a.mcap", tmp_path / "x" / "a.mcap", rosbag2]) == ["a", "a-2", "run_2024"]
     with pytest.raises(UsageError, match="no such file"):
         expand_bags([tmp_path / "missing.mcap"])
+
+
+def test_a_single_bag_replay_never_imports_ray(tmp_path, fleet_dir, model_path):
+    import subprocess
+
+    code = ("import sys; from fault_monitor.replay import main; "
+            f"code = main([{str(fleet_dir / 'healthy_soak.mcap')!r}, '--model', {str(model_path)!r}, '--no-output']); "
+            "print('RAY' if 'ray' in sys.modules else 'NO RAY', code)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.stdout.strip().endswith("NO RAY 0"), result.stderr
