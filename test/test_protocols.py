@@ -10,11 +10,14 @@ import pytest
 from fault_monitor.dataset import Dataset
 from fault_monitor.fusion import Fusion
 from fault_monitor.labels import CODES
+from fault_monitor.model_input import InputSpec
 from fault_monitor.windows import build_windows
 from sim_joint.generate_dataset import generate, main, simulate
 from sim_joint.mismatch import ModelMismatch
 from sim_joint.protocols import (PAPER_HOP, EpisodeSpec, episodes_for, generalization_episodes, paper_episodes,
                                  paper_windows_per_condition)
+
+FUSED = InputSpec(kind="fused", context=False, fusion=Fusion())  # the split rules do not depend on the input
 
 
 def test_paper_protocol_has_one_8s_condition_per_label_and_joint():
@@ -51,7 +54,7 @@ def small_datasets(tmp_path_factory):
 
 
 def test_no_test_window_overlaps_a_training_window(small_datasets):
-    ws = build_windows(Dataset(small_datasets / "gen"), 512, 32, Fusion())
+    ws = build_windows(Dataset(small_datasets / "gen"), 512, 32, FUSED)
     train_eps = set(ws.episode[ws.split == 0].tolist())
     test_eps = set(ws.episode[ws.split == 2].tolist())
     assert train_eps and test_eps and not train_eps & test_eps
@@ -83,7 +86,7 @@ def test_paper_windows_are_split_at_random_and_leak(tmp_path):
 
     # Two conditions suffice to check the split rule (the full protocol has 60 episodes).
     generate("paper", tmp_path / "paper", seed=0, progress=False, limit=2)
-    ws = build_windows(Dataset(tmp_path / "paper"), 1024, PAPER_HOP, Fusion())
+    ws = build_windows(Dataset(tmp_path / "paper"), 1024, PAPER_HOP, FUSED)
     assert len(ws) == 2 * 241
     fractions = np.bincount(ws.split, minlength=3) / len(ws)
     np.testing.assert_allclose(fractions, protocols.PAPER_SPLIT, atol=0.01)
