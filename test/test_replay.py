@@ -112,11 +112,13 @@ def test_corrupted_chunk_is_skipped_and_reported(tmp_path, streams, model_path, 
     assert counters["messages"] < 2000 and counters["gaps"] >= 1
 
 
-def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run):
+def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not a bag at all")
     result = run([junk, "--model", model_path])
     assert result.returncode == 1 and "replay:" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "replay_out").exists()   # a failed replay leaves nothing behind
     missing = run([tmp_path / "none.mcap", "--model", model_path])
     assert missing.returncode == 1 and "no such file" in missing.stderr
 

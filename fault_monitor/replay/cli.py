@@ -80,7 +80,7 @@ def options_from(args: argparse.Namespace) -> ReplayOptions:
 
 def replay_one(args: argparse.Namespace, bag: Path, options: ReplayOptions) -> int:
     model = load_model(args.model)
-    out = None if args.no_output else output_bag(args.out, bag_stem(bag), fleet=False)
+    out = None if args.no_output else output_bag(args.out, bag_stem(bag))
     report, score = replay_offline(bag, model, options, out)
     print(report_text(report, score))
     if out is not None:

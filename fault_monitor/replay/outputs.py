@@ -63,13 +63,15 @@ def output_stems(bags: list[Path]) -> list[str]:
     return out
 
 
-def prepare_directory(directory: Path, what: str, shown: Path | None = None) -> Path:
-    """Create `directory` (and its parents); UsageError naming the obstacle."""
+def prepare_directory(directory: Path, what: str, shown: Path | None = None, create: bool = True) -> Path:
+    """Check that `directory` can be one and create it (and its parents) if asked; UsageError naming the obstacle."""
     for ancestor in (directory, *directory.parents):
         if ancestor.exists():
             if not ancestor.is_dir():
                 raise UsageError(f"{what} {shown or directory}: {ancestor} is a file, not a directory")
             break
+    if not create:
+        return directory
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -77,15 +79,14 @@ def prepare_directory(directory: Path, what: str, shown: Path | None = None) -> 
     return directory
 
 
-def output_bag(out: Path | None, stem: str, fleet: bool) -> Path:
-    """The output .mcap of one bag (its parent created)."""
-    if out is not None and out.suffix == ".mcap" and not fleet:
+def output_bag(out: Path | None, stem: str) -> Path:
+    """The output .mcap of a single replay, checked; its directory is made when the writer opens
+    (a replay that fails before that leaves nothing behind)."""
+    if out is not None and out.suffix == ".mcap":
         if out.is_dir():
             raise UsageError(f"--out {out}: a directory; name the output bag (x.mcap) or pass the directory "
                              "without .mcap")
-        prepare_directory(out.parent, "--out", out)
+        prepare_directory(out.parent, "--out", out, create=False)
         return out
-    if out is not None and out.suffix == ".mcap":
-        raise UsageError(f"--out {out}: several bags need an output directory, not one .mcap")
-    directory = prepare_directory(out if out is not None else DEFAULT_OUT_DIR, "--out")
+    directory = prepare_directory(out if out is not None else DEFAULT_OUT_DIR, "--out", create=False)
     return directory / f"{stem}.replay.mcap"

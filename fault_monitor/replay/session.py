@@ -28,6 +28,7 @@ from fault_monitor.replay.inputs import StreamProfile
 from fault_monitor.replay.metadata import Payload, resolve_payload
 from fault_monitor.replay.options import (COMMANDS, DIAGNOSTIC_ARRAY, DIAGNOSTICS_TOPIC, JOINT_STATE, LABEL_TOPIC,
                                           STATES, STREAM_OF_TOPIC, TRUTH, ReplayOptions, UsageError)
+from fault_monitor.replay.outputs import prepare_directory
 from fault_monitor.replay.timeline import CLASSIFYING, LabelChanges
 from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message, status_values
@@ -170,6 +171,7 @@ def set_threads(threads: int) -> None:
 
 
 def open_writer(out: Path, bag: Path) -> BagWriter:
+    prepare_directory(out.parent, "--out", out)
     writer = BagWriter(out, overwrite=True, custom_data={"generator": "fault_monitor replay", "source": str(bag)})
     writer.add_topic(LABEL_TOPIC, DIAGNOSTIC_ARRAY)
     writer.add_topic(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY)
