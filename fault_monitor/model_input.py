@@ -33,13 +33,13 @@ from fault_monitor.residuals import ResidualConfig
 KINDS = ("residual", "fused", "two_channel")
 # Per-joint signals of the residual input (stage 1), from the streams and residuals.py.
 RESIDUAL_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std", "offset_z", "gain_z",
-                    "frozen")
+                    "offset_single", "gain_single", "frozen")
 COMMAND_SIGNALS = ("r_a", "tau_cmd", "delta_sensor")       # undefined without /joint_commands
-TARGET_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std")
-CONTEXT_SIGNALS = ("offset_z", "gain_z", "frozen")         # every joint's, rotated so the target leads
+TARGET_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std", "offset_z", "gain_z")
+CONTEXT_SIGNALS = ("offset_single", "gain_single", "frozen")   # every joint's, rotated so the target leads
 WINDOW_FEATURES = ("actuator_gain", "actuator_gain_z", "actuator_offset_z")   # per window, actuator_fit()
 STREAMS_NEEDED = {"residual": ("q_sensor", "v_sensor", "tau_meas", "q_ref", "tau_cmd", "r_m", "jump", "offset",
-                               "offset_std", "gain", "gain_std"),
+                               "offset_std", "gain", "gain_std", "offset_single", "gain_single"),
                   "fused": ("q_sensor", "q_ref", "tau_meas"), "two_channel": ("q_sensor", "q_ref", "tau_meas")}
 
 
@@ -116,7 +116,9 @@ class InputSpec:
             out[..., c, :] = streams[name]
         out[..., 7, :] = streams["offset"] / streams["offset_std"]
         out[..., 8, :] = streams["gain"] / streams["gain_std"]
-        out[..., 9, :] = streams["v_sensor"] == 0.0   # a frozen encoder's velocity is exactly zero
+        out[..., 9, :] = streams["offset_single"]
+        out[..., 10, :] = streams["gain_single"]
+        out[..., 11, :] = streams["v_sensor"] == 0.0   # a frozen encoder's velocity is exactly zero
         return out
 
     # -- stage 2 ------------------------------------------------------------------------

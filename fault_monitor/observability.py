@@ -32,7 +32,7 @@ import numpy as np
 from fault_monitor.labels import LABELS, FaultKind, FaultLabel
 
 SIGNAL = {"r_a": 0, "tau_cmd": 1, "delta_sensor": 2, "jump": 3, "r_m": 4, "offset_std": 5, "gain_std": 6,
-          "offset_z": 7, "gain_z": 8, "frozen": 9}   # model_input.RESIDUAL_SIGNALS
+          "offset_z": 7, "gain_z": 8, "offset_single": 9, "gain_single": 10, "frozen": 11}   # model_input
 # Preference among twins: what the label says when the physics cannot decide.
 _RANK = {FaultKind.HEALTHY: 0, FaultKind.OFFSET: 1, FaultKind.GAIN: 2, FaultKind.MALFUNCTION: 3}
 HIDDEN_MODES = ("sensor_offset", "sensor_gain", "actuator_gain", "actuator_gain_vs_offset", "actuator",
@@ -49,22 +49,42 @@ class ObservabilityConfig:
     actuator_gain_min: float = 0.10                 # rho 0.90
     torque_noise: tuple[float, ...] = (0.05, 0.05, 0.05, 0.02, 0.02, 0.02)   # N m per sample
     jump_threshold: float = math.radians(0.1)       # rad: a position step no velocity explains
+    # What a HEALTHY arm already shows per joint, in standard errors (model error and the
+    # residual's correlation in time, beyond white noise): the 99th percentile of |window-mean
+    # z-score| of the estimates on healthy training windows (train.py calibrates them).
+    offset_floor: tuple[float, ...] = (0.0,) * 6
+    gain_floor: tuple[float, ...] = (0.0,) * 6
 
     def to_dict(self) -> dict:
         return {"z": self.z, "offset_min": self.offset_min, "kappa_min": self.kappa_min,
                 "actuator_gain_min": self.actuator_gain_min, "torque_noise": list(self.torque_noise),
-                "jump_threshold": self.jump_threshold}
+                "jump_threshold": self.jump_threshold, "offset_floor": list(self.offset_floor),
+                "gain_floor": list(self.gain_floor)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ObservabilityConfig":
+        joints = len(d["torque_noise"])
         return cls(float(d["z"]), float(d["offset_min"]), float(d["kappa_min"]), float(d["actuator_gain_min"]),
-                   tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]))
+                   tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]),
+                   tuple(float(x) for x in d.get("offset_floor", (0.0,) * joints)),
+                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)))
 
 
 def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | bool,
-                 config: ObservabilityConfig) -> np.ndarray:
-    """(B, 6) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint."""
+                 config: ObservabilityConfig, sizes: np.ndarray | None = None) -> np.ndarray:
+    """(B, 6) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
+
+    `sizes` (B, 3): the window's true fault sizes |f_b| (rad), kappa, 1 - rho where known
+    (training and evaluation: is THIS fault visible?); otherwise the smallest fault of each
+    class (the monitor: could a fault of that class hide here?)."""
     joint = np.asarray(joint, dtype=np.int64)
+    offset_min = np.full(joint.shape, config.offset_min)
+    kappa_min = np.full(joint.shape, config.kappa_min)
+    gain_min = np.full(joint.shape, config.actuator_gain_min)
+    if sizes is not None:
+        offset_min = np.where(sizes[:, 0] > 0, sizes[:, 0], offset_min)
+        kappa_min = np.where(sizes[:, 1] > 0, sizes[:, 1], kappa_min)
+        gain_min = np.where(sizes[:, 2] > 0, sizes[:, 2], gain_min)
     n = signals.shape[-1]
     jumped = np.abs(signals[:, SIGNAL["jump"]]).max(axis=-1) > config.jump_threshold
     offset_std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
@@ -75,11 +95,13 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
     spread = tau_cmd.std(axis=-1)
     present = np.broadcast_to(np.asarray(commands, dtype=bool), joint.shape)
     out = np.zeros((signals.shape[0], len(HIDDEN_MODES)), dtype=bool)
-    out[:, 5] = offset_std * config.z > config.offset_min
+    offset_z = np.maximum(config.z, np.asarray(config.offset_floor)[joint])
+    gain_z = np.maximum(config.z, np.asarray(config.gain_floor)[joint])
+    out[:, 5] = offset_std * offset_z > offset_min
     out[:, 0] = out[:, 5] & ~jumped
-    out[:, 1] = (gain_std * config.z > config.kappa_min) & ~jumped
-    out[:, 2] = present & (config.actuator_gain_min * rms < bound)
-    out[:, 3] = present & (config.actuator_gain_min * spread < bound)
+    out[:, 1] = (gain_std * gain_z > kappa_min) & ~jumped
+    out[:, 2] = present & (gain_min * rms < bound)
+    out[:, 3] = present & (gain_min * spread < bound)
     out[:, 4] = ~present
     return out
 

@@ -50,7 +50,7 @@ SAMPLE_PERIOD_S = 1e-3
 DEFAULT_BANDWIDTH = 50.0            # 1/s: the residual filter's bandwidth (8 Hz)
 JACOBIAN_EVERY = 10                 # samples between evaluations of the dynamics' Jacobian
 WARM_UP_SAMPLES = 60                # three filter time constants before a residual counts
-RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std")
+RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single")
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,8 @@ class ResidualBlock:
     offset_std: np.ndarray
     gain: np.ndarray
     gain_std: np.ndarray
+    offset_single: np.ndarray
+    gain_single: np.ndarray
     valid: np.ndarray
 
     def field(self, name: str) -> np.ndarray:
@@ -130,12 +132,14 @@ class ResidualFilter:
         acc_f = self._low_pass(acc, "_acc_filtered")
         gain_regressor = (dq * y[:, None, :] + dv * yd[:, None, :] + inertia * acc_f[:, None, :])
         gain_regressor[:, np.arange(j), np.arange(j)] += self.robot.friction * yd
-        white = self._inv_sigma[None, :, None]
-        est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :])
         valid = (self.samples + np.arange(n)) >= WARM_UP_SAMPLES
+        # the filter's own start-up is not the arm's: those samples carry no weight in the fit
+        white = self._inv_sigma[None, :, None] * valid[:, None, None]
+        est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :] * valid[:, None])
         self.samples += n
         self._last_y, self._last_yd = y[-1].copy(), yd[-1].copy()
-        return ResidualBlock(r_m, jump, est.offset, est.offset_std, est.gain, est.gain_std, valid)
+        return ResidualBlock(r_m, jump, est.offset, est.offset_std, est.gain, est.gain_std, est.offset_single,
+                             est.gain_single, valid)
 
     def _low_pass(self, x: np.ndarray, state: str) -> np.ndarray:
         """First-order low-pass along time, continuing from the state attribute `state`."""

@@ -30,7 +30,7 @@ SAMPLE_PERIOD_S = 1e-3
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    time_constant_s: float = 0.25
+    time_constant_s: float = 0.5
     offset_prior: float = math.radians(5.0)   # prior standard deviation of an offset, rad
     gain_prior: float = 0.5                   # prior standard deviation of kappa
     solve_every: int = 10
@@ -53,12 +53,17 @@ class EstimatorConfig:
 
 @dataclass
 class SensorEstimates:
-    """(T, J) per sample: offset (rad) and kappa estimates of every joint's sensor, with standard errors."""
+    """(T, J) per sample: offset (rad) and kappa estimates of every joint's sensor, with standard
+    errors, and each single-fault hypothesis's signed z-score (offset_single, gain_single: the fit
+    with that one parameter alone, whose square is the hypothesis's likelihood-ratio statistic:
+    the largest one names the joint, where the joint fit can split a fault between neighbours)."""
 
     offset: np.ndarray
     offset_std: np.ndarray
     gain: np.ndarray
     gain_std: np.ndarray
+    offset_single: np.ndarray
+    gain_single: np.ndarray
 
 
 class SensorFaultEstimator:
@@ -94,6 +99,8 @@ class SensorFaultEstimator:
         due = np.flatnonzero((self.samples + np.arange(t)) % every == 0)
         theta = np.empty((t, 2 * j))
         std = np.empty((t, 2 * j))
+        diagonal = info.reshape(t, 2 * j, 2 * j)[:, np.arange(2 * j), np.arange(2 * j)] + np.diag(self._ridge)
+        single = rhs / np.sqrt(diagonal)
         if due.size:
             cov = np.linalg.inv(info[due].reshape(-1, 2 * j, 2 * j) + self._ridge)
             solved = np.einsum("kab,kb->ka", cov, rhs[due])
@@ -109,4 +116,4 @@ class SensorFaultEstimator:
         self._info = info[-1].reshape(2 * j, 2 * j).copy()
         self._rhs = rhs[-1].copy()
         self.samples += t
-        return SensorEstimates(theta[:, :j], std[:, :j], theta[:, j:], std[:, j:])
+        return SensorEstimates(theta[:, :j], std[:, :j], theta[:, j:], std[:, j:], single[:, :j], single[:, j:])

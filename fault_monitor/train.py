@@ -33,7 +33,7 @@ from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
 from fault_monitor.training import TrainConfig, fit, normalisation
-from fault_monitor.windows import build_windows
+from fault_monitor.windows import SIGNAL, build_windows, episode_signals
 
 DEFAULT_WINDOW = 512
 DEFAULT_HOP = 64
@@ -59,6 +59,28 @@ def calibrate_residual_noise(dataset: Dataset, config: ResidualConfig = Residual
     return replace(config, noise=tuple(float(round(x, 6)) for x in noise))
 
 
+def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
+                            episodes: int = CALIBRATION_EPISODES) -> ObservabilityConfig:
+    """Per joint, the 99th percentile of |window-mean z-score| of the offset and gain estimates on
+    healthy training episodes: what a healthy arm shows beyond white noise (observability.py)."""
+    config = ObservabilityConfig()
+    if spec.kind != "residual":
+        return config
+    names = tuple(dataset.header.get("joint_names", ()))
+    healthy = [r for r in dataset.records if r.spec.get("label") == "F10" and r.split in ("train", None)][:episodes]
+    offsets, gains = [], []
+    for record in healthy:
+        signals = episode_signals(record, dataset.load(record), spec, names)          # (J, C, T)
+        for start in range(WARM_UP_SAMPLES, signals.shape[-1] - window + 1, window // 2):
+            part = signals[:, :, start: start + window]
+            offsets.append(np.abs(part[:, SIGNAL["offset_z"]].mean(axis=-1)))
+            gains.append(np.abs(part[:, SIGNAL["gain_z"]].mean(axis=-1)))
+    if not offsets:
+        return config
+    return replace(config, offset_floor=tuple(float(x) for x in np.percentile(offsets, 99, axis=0).round(3)),
+                   gain_floor=tuple(float(x) for x in np.percentile(gains, 99, axis=0).round(3)))
+
+
 def input_spec(dataset: Dataset, kind: str, context: bool) -> InputSpec:
     joints = len(dataset.header.get("joint_names", ())) or 6
     if kind == "residual":
@@ -73,7 +95,7 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     """Train, score on the test split, save; returns the metadata written."""
     dataset = Dataset(data)
     spec = input_spec(dataset, kind, context)
-    observability = ObservabilityConfig()
+    observability = calibrate_observability(dataset, spec, window)
     windows = build_windows(dataset, window, hop, spec, split_seed=config.seed,
                             command_dropout=command_dropout if kind == "residual" else 0.0,
                             observability=observability)

@@ -26,7 +26,7 @@ from fault_monitor.dataset import Dataset, EpisodeRecord
 from fault_monitor.labels import HEALTHY
 from fault_monitor.model_input import InputSpec
 from fault_monitor.observability import HIDDEN_MODES, SIGNAL, ObservabilityConfig, canonical_labels, hidden_modes
-from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualFilter
+from fault_monitor.residuals import RESIDUAL_FIELDS, WARM_UP_SAMPLES, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
 
 SPLIT_CODES = {"train": 0, "val": 1, "test": 2}
@@ -48,6 +48,7 @@ class WindowSet:
     joint: np.ndarray            # (N,) joint index
     split: np.ndarray            # (N,) 0 train, 1 val, 2 test
     fault_age: np.ndarray        # (N,) samples since the window's truth began, at its end (-1 healthy)
+    sizes: np.ndarray            # (N, 3) the truth's |f_b| (rad), kappa = 1/lambda - 1, 1 - rho (0: none)
     window: int
     spec: InputSpec = field(default_factory=InputSpec)
     info: dict = field(default_factory=dict)
@@ -66,7 +67,8 @@ class WindowSet:
     def subset(self, pick: np.ndarray) -> "WindowSet":
         return WindowSet(self.signals, self.stream[pick], self.start[pick], self.truth[pick], self.label[pick],
                          self.hidden[pick], self.commands[pick], self.episode[pick], self.joint[pick],
-                         self.split[pick], self.fault_age[pick], self.window, self.spec, dict(self.info))
+                         self.split[pick], self.fault_age[pick], self.sizes[pick], self.window, self.spec,
+                         dict(self.info))
 
     def of_split(self, name: str) -> "WindowSet":
         return self.subset(self.split == SPLIT_CODES[name])
@@ -110,9 +112,18 @@ def episode_signals(record: EpisodeRecord, arrays: dict[str, np.ndarray], spec: 
         robot = build_robot_model(None, joint_names, RobotParameters(payload_kg=payload))
         block = ResidualFilter(robot, spec.residual).process(arrays["q_sensor"], arrays["v_sensor"],
                                                              arrays["tau_meas"])
-        streams |= {name: getattr(block, name).T for name in ("r_m", "jump", "offset", "offset_std", "gain",
-                                                              "gain_std")}
+        streams |= {name: getattr(block, name).T for name in RESIDUAL_FIELDS}
     return spec.signals(streams)
+
+
+def fault_sizes(spec: dict, joint: int) -> np.ndarray:
+    """(3,) the injected fault's |f_b| (rad), kappa = 1/lambda - 1 and 1 - rho on `joint` (0: none)."""
+    if int(spec.get("fault_joint", -1)) != joint:
+        return np.zeros(3)
+    fault = spec.get("fault", {})
+    gain = float(fault.get("sensor_gain", 1.0))
+    kappa = 1.0 / gain - 1.0 if 0.0 < gain < 1.0 else 0.0
+    return np.array([abs(float(fault.get("sensor_offset", 0.0))), kappa, 1.0 - float(fault.get("actuator_gain", 1.0))])
 
 
 def _episode_job(args) -> tuple[int, np.ndarray]:
@@ -146,7 +157,7 @@ def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_
     signals = _all_signals(dataset, spec, wanted, workers)
     first = WARM_UP_SAMPLES if spec.kind == "residual" else 0
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("stream", "start", "truth", "episode", "joint", "split",
-                                                          "age")}
+                                                          "age", "sizes")}
     rows = []
     for index in wanted:
         record = dataset.records[index]
@@ -170,6 +181,7 @@ def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_
             parts["split"].append(np.full(k, SPLIT_CODES.get(record.split or "", -1), dtype=np.int8))
             fault = lab[end[keep]] != HEALTHY.class_id
             parts["age"].append(np.where(fault, age[end[keep]], -1).astype(np.int32))
+            parts["sizes"].append(np.where(fault[:, None], fault_sizes(record.spec, j), 0.0).astype(np.float32))
     if not rows:
         raise ValueError(f"{dataset.root}: no complete window of {window} samples")
     length = max(s.shape[-1] for s in rows)
@@ -179,9 +191,9 @@ def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     n = cat["stream"].shape[0]
     ws = WindowSet(stacked, cat["stream"], cat["start"], cat["truth"], cat["truth"].copy(),
-                   np.zeros((n, len(HIDDEN_MODES)), dtype=bool), np.ones(n, dtype=bool), cat["episode"], cat["joint"], cat["split"],
-                   cat["age"], window, spec, {"protocol": dataset.protocol, "hop": hop,
-                                               "min_label_fraction": min_label_fraction})
+                   np.zeros((n, len(HIDDEN_MODES)), dtype=bool), np.ones(n, dtype=bool), cat["episode"], cat["joint"],
+                   cat["split"], cat["age"], cat["sizes"], window, spec,
+                   {"protocol": dataset.protocol, "hop": hop, "min_label_fraction": min_label_fraction})
     if dataset.protocol == "paper":
         _paper_split(ws, split_seed)
     else:
@@ -212,7 +224,8 @@ def assign_visibility(ws: WindowSet, config: ObservabilityConfig, chunk: int = 4
         return
     for s in range(0, len(ws), chunk):
         idx = np.arange(s, min(s + chunk, len(ws)))
-        ws.hidden[idx] = hidden_modes(ws.joint_signals(idx), ws.joint[idx], ws.commands[idx], config)
+        ws.hidden[idx] = hidden_modes(ws.joint_signals(idx), ws.joint[idx], ws.commands[idx], config,
+                                      ws.sizes[idx])
     ws.label = canonical_labels(ws.truth, ws.hidden)
     ws.info["observability"] = config.to_dict()
 

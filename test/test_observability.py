@@ -7,7 +7,7 @@ from fault_monitor.labels import get_label
 from fault_monitor.model_input import InputSpec
 from fault_monitor.observability import (HIDDEN_MODES, ObservabilityConfig, ambiguity_set, canonical, hidden_modes,
                                          set_masks)
-from fault_monitor.residuals import ResidualFilter
+from fault_monitor.residuals import RESIDUAL_FIELDS, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
 from sim_joint.faults import nominal_fault
 from sim_joint.robot import JOINT_NAMES
@@ -65,7 +65,7 @@ def windows():
         s = sim.run(4000)
         b = ResidualFilter(robot, spec.residual).process(s["q_sensor"], s["v_sensor"], s["tau_meas"])
         streams = {k: s[k].T for k in ("q_sensor", "v_sensor", "q_ref", "tau_meas", "tau_cmd")}
-        streams |= {k: getattr(b, k).T for k in ("r_m", "jump", "offset", "offset_std", "gain", "gain_std")}
+        streams |= {k: getattr(b, k).T for k in RESIDUAL_FIELDS}
         out[joint] = spec.signals(streams)[joint]            # (C, T) of the faulty joint
     return out
 

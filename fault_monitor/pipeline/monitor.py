@@ -172,10 +172,10 @@ class MonitorPipeline:
 
     def _decide(self, hop: HopWindows) -> list[Decision]:
         decisions = []
-        uses_commands = self.spec.kind != "residual"
+        no_reference = self.spec.kind != "residual" and not self._commands_follow()
         for j, p in enumerate(hop.probabilities):
             if p is None:
-                state = State.NO_REFERENCE if uses_commands and not hop.commands else State.INSUFFICIENT_DATA
+                state = State.NO_REFERENCE if no_reference else State.INSUFFICIENT_DATA
                 decisions.append(self.tracker.not_classified(j, state))
             else:
                 jump = self._newest_jump(j, hop.boundary)
