@@ -17,7 +17,7 @@ from fault_monitor.classifiers.lstm import LSTMMethod
 from fault_monitor.classifiers.mlp import MLPMethod
 from fault_monitor.classifiers.svm import SVMMethod
 from fault_monitor.dataset import Dataset, append_index, write_episode, write_header
-from fault_monitor.fusion import Fusion
+from fault_monitor.model_input import InputSpec
 from fault_monitor.labels import NUM_CLASSES
 from fault_monitor.training import TrainConfig
 from fault_monitor.windows import WindowSet, build_windows
@@ -37,18 +37,24 @@ TWO_EPOCHS = TrainConfig(epochs=2, batch_size=32, patience=2, max_per_class=1000
 
 
 @pytest.fixture(scope="module")
-def tiny_windows(tmp_path_factory) -> WindowSet:
+def tiny_dataset(tmp_path_factory) -> Dataset:
     """The paper protocol's 10 conditions on the two gravity-loaded joints (upper arm,
     forearm), shortened to 2 s: 20 episodes, a few seconds of simulation instead of
-    the minute a full 8 s protocol takes. Per-joint two-channel input, hop 8 (the
-    split is the paper's random one: the test only checks that learning happens)."""
+    the minute a full 8 s protocol takes (the split is the paper's random one: the test
+    only checks that learning happens)."""
     root = Path(tmp_path_factory.mktemp("tiny_paper"))
     write_header(root, "paper", 5, JOINT_NAMES, STREAMS, {"num_episodes": 20})
     for spec in paper_episodes(seed=5):
         if spec.window_joints[0] in (1, 2):
             spec = replace(spec, duration_s=2.0)
             append_index(root, write_episode(root, spec.to_dict(), simulate(spec)))
-    return build_windows(Dataset(root), WINDOW, 8, Fusion(mode="two_channel"), split_seed=0)
+    return Dataset(root)
+
+
+@pytest.fixture(scope="module")
+def tiny_windows(tiny_dataset) -> WindowSet:
+    """The shipped input: the residual front end with the context of every joint, hop 8."""
+    return build_windows(tiny_dataset, WINDOW, 8, InputSpec(), split_seed=0, workers=1)
 
 
 METHODS = {
@@ -76,15 +82,16 @@ def test_every_method_fits_a_tiny_dataset_and_beats_chance(tiny_windows, name):
     assert np.all(six >= 0) and np.allclose(six.sum(axis=1), 1.0, atol=1e-5)
 
 
-def test_dcnn_two_epoch_training_on_a_tiny_dataset_beats_chance_clearly(tiny_windows):
-    """Issue 3's acceptance test, with the context layout the shipped model uses."""
-    windows = replace(tiny_windows, context=True)
+def test_dcnn_learns_from_the_seed_papers_input_too(tiny_dataset):
+    """The seed paper's Eq. 12 two-channel input, per joint: the comparison's old input."""
+    windows = build_windows(tiny_dataset, WINDOW, 8, InputSpec(kind="two_channel", context=False), split_seed=0,
+                            workers=1)
     train, val, test = (windows.of_split(s) for s in ("train", "val", "test"))
     method = DCNNMethod(TWO_EPOCHS)
     info = method.fit(train, val, seed=1)
     assert info["epochs_run"] == 2
     accuracy = float((method.predict_windows(test).argmax(1) == test.label).mean())
-    assert accuracy > BEATS_CHANCE, f"DCNN + context: {accuracy:.3f} after 2 epochs"
+    assert accuracy > BEATS_CHANCE, f"DCNN on Eq. 12: {accuracy:.3f} after 2 epochs"
 
 
 @pytest.mark.parametrize("window", [256, 512, 1024, 2048])
