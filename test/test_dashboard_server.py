@@ -193,7 +193,7 @@ def test_a_source_that_fails_is_counted_every_time_and_logged_once(server):
         raise ValueError("truncated CDR")
 
     server.attach_source(channel, broken)
-    assert wait_until(lambda: server.counters()["forwarding_errors"] >= 20)   # every 10 ms, and the ticks go on
+    assert wait_until(lambda: server.counters()["forwarding_errors"] >= 20)   # every 20 ms, and the ticks go on
     server.detach_source(channel)
     failures = [line for line in server.recorded.lines if "truncated CDR" in line]
     assert len(failures) == 1 and "forwarding_errors" in failures[0]

@@ -31,7 +31,7 @@ from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_
 
 
 _topic_list = string_list("topic names")
-# Messages a topic's reader holds until the server's loop takes them (every 10 ms): a second of a
+# Messages a topic's reader holds until the server's loop takes them (every 20 ms): a second of a
 # 1 kHz stream, as the loop runs niced and a busy machine can hold it off for a while (a bench
 # at load 9 saw 100 overflow).
 READER_DEPTH = 1000

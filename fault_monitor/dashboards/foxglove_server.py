@@ -40,7 +40,7 @@ from fault_monitor.dashboards.foxglove_sdk import SdkSide
 from fault_monitor.dashboards.foxglove_v1 import REFUSAL_DRAIN_S, V1Connection, serve_v1
 from fault_monitor.dashboards.incidents import SUMMARY_PERIOD_S, ConnectionGate, IncidentLog
 
-PUMP_PERIOD_S = 0.01
+PUMP_PERIOD_S = 0.02                  # 50 batches a second, about as often as a viewer redraws
 HANDSHAKE_TIMEOUT_S = 10.0
 MAX_REQUEST_HEAD = 16 * 1024
 DEFAULT_CLIENT_BUFFER = 8 << 20
