@@ -31,7 +31,7 @@ from torch import nn
 
 from fault_monitor.classifiers.dcnn import DCNN
 
-LOWERING_VERSION = "2"   # part of the cache key: bump when the lean form changes
+LOWERING_VERSION = "3"   # part of the cache key: bump when the lean form changes
 
 
 class NotLowerable(ValueError):
@@ -159,15 +159,15 @@ class PhaseMax(nn.Module):
     """Max over `phases` equal channel groups: a max pool of kernel = stride = phases whose inputs
     the phase-pooled first convolution computed side by side as channels."""
 
-    def __init__(self, phases: int) -> None:
+    def __init__(self, phases: int, group: int) -> None:
         super().__init__()
-        self.phases = phases
+        self.phases, self.group = phases, group   # constants, so the exported graph slices without Shape ops
 
     def forward(self, y: torch.Tensor) -> torch.Tensor:
-        group = y.shape[1] // self.phases
-        out = y[:, :group]
+        g = self.group
+        out = y[:, :g]
         for p in range(1, self.phases):
-            out = torch.maximum(out, y[:, p * group: (p + 1) * group])
+            out = torch.maximum(out, y[:, p * g: (p + 1) * g])
         return out
 
 
@@ -211,7 +211,7 @@ def _first_block(conv: nn.Conv1d, bn: nn.BatchNorm1d | None, window: int, form: 
     folded = torch.cat(groups).reshape(phases * out_channels, in_channels * fold, taps)
     layers: list[nn.Module] = [_conv1d(folded, bias.repeat(phases), 0)]
     if phases > 1:
-        layers += [nn.ReLU(), PhaseMax(phases)]
+        layers += [nn.ReLU(), PhaseMax(phases, out_channels)]
     return layers, fold, length // phases + taps - 1
 
 
