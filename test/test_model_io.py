@@ -1,15 +1,16 @@
-"""Saving and loading models; every refusal names the file and the problem."""
+"""Saving and loading models; every refusal names the file and the problem, before any allocation."""
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
 import torch
 
+from conftest import executable
 from model_fixtures import write_untrained_model
 
-from fault_monitor.fusion import Fusion
-from fault_monitor.model_io import ModelLoadError, load_model, metadata_path
+from fault_monitor.model_io import ModelLoadError, load_model, metadata_path, sha256_of
 
 
 @pytest.fixture
@@ -17,15 +18,25 @@ def model_path(tmp_path):
     return write_untrained_model(tmp_path / "m.pt")
 
 
+def edit_metadata(path, **changes):
+    meta = json.loads(metadata_path(path).read_text())
+    for key, value in changes.items():
+        target, _, leaf = key.rpartition(".")
+        node = meta
+        for part in filter(None, target.split(".")):
+            node = node[part]
+        node[leaf] = value
+    metadata_path(path).write_text(json.dumps(meta))
+
+
 def test_round_trip_gives_the_same_outputs(model_path):
     a = load_model(model_path)
     b = load_model(model_path)
-    x = np.random.default_rng(0).standard_normal((3, 2, 256)).astype(np.float32)
+    x = np.random.default_rng(0).standard_normal((3, a.spec.channels, 256)).astype(np.float32)
     np.testing.assert_array_equal(a.predict_proba(x), b.predict_proba(x))
-    assert a.window == 256 and a.fusion.mode == "two_channel"
+    assert a.window == 256 and a.spec.kind == "residual" and a.spec.context
     assert a.model_id.startswith("dcnn-")
-    p = a.predict_proba(x)
-    np.testing.assert_allclose(p.sum(1), 1.0, rtol=1e-5)
+    np.testing.assert_allclose(a.predict_proba(x).sum(1), 1.0, rtol=1e-5)
 
 
 def test_missing_file(tmp_path):
@@ -39,20 +50,18 @@ def test_missing_metadata(model_path):
         load_model(model_path)
 
 
-def test_truncated_file(model_path):
+def test_truncated_or_altered_weights_fail_the_hash_before_unpickling(model_path):
     data = model_path.read_bytes()
     model_path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(ModelLoadError, match="truncated or corrupted"):
+    with pytest.raises(ModelLoadError, match="SHA-256 differs"):
         load_model(model_path)
 
 
-def test_corrupted_bytes_are_caught_by_the_hash(model_path):
-    data = bytearray(model_path.read_bytes())
-    # flip bytes inside a tensor's storage (late in the zip), leaving the archive readable
-    for i in range(len(data) - 600, len(data) - 560):
-        data[i] ^= 0x55
-    model_path.write_bytes(bytes(data))
-    with pytest.raises(ModelLoadError, match="truncated or corrupted|SHA-256 differs"):
+def test_truncated_file_with_a_matching_hash(model_path):
+    data = model_path.read_bytes()
+    model_path.write_bytes(data[: len(data) // 2])
+    edit_metadata(model_path, sha256=sha256_of(model_path))
+    with pytest.raises(ModelLoadError, match="truncated or corrupted"):
         load_model(model_path)
 
 
@@ -63,28 +72,50 @@ def test_pickled_code_is_refused(tmp_path, model_path):
 
     evil = tmp_path / "evil.pt"
     torch.save({"weights": torch.zeros(2), "surprise": Payload()}, evil)
-    meta = json.loads(metadata_path(model_path).read_text())
-    metadata_path(evil).write_text(json.dumps(meta))
+    metadata_path(evil).write_text(metadata_path(model_path).read_text())
+    with pytest.raises(ModelLoadError, match="SHA-256 differs"):   # never unpickled
+        load_model(evil)
+    edit_metadata(evil, sha256=sha256_of(evil))
     with pytest.raises(ModelLoadError, match="pickled code"):
         load_model(evil)
 
 
-def test_metadata_mismatches(model_path):
+@pytest.mark.parametrize("changes, message", [
+    ({"window": 1000}, "not a multiple of 256"),
+    ({"window": "abc"}, "window = 'abc', expected an integer"),
+    ({"window": 256 * 2 ** 22}, "expected an integer in \\[256, 16384\\]"),
+    ({"window": True}, "expected an integer"),
+    ({"channels": "x"}, "channels = 'x', expected an integer"),
+    ({"channels": 3}, "3 input channels, but the input 'residual'"),
+    ({"joint_names": 5}, "joint_names must be a list"),
+    ({"joint_names": ["a", "a", "b", "c", "d", "e"]}, "joint_names must be a list of distinct"),
+    ({"joint_names": ["a", "b"]}, "the input covers 6 joints, joint_names lists 2"),
+    ({"operating_point": {"class_prior": [0.1] * 9, "alpha": 0.5}}, "class_prior needs 10 finite values"),
+    ({"operating_point": {"class_prior": [0.0] * 10, "alpha": 0.5}}, "class_prior needs 10 finite values > 0"),
+    ({"operating_point": {"class_prior": [0.1] * 10, "alpha": "x"}}, "invalid operating_point"),
+    ({"operating_point": {"class_prior": [0.1] * 10, "alpha": float("inf")}}, "alpha"),
+    ({"input.kind": "magic"}, "invalid input description"),
+    ({"input.residual.noise": [0.1, 0.1]}, "invalid input description|residual noise has 2 values"),
+    ({"architecture": "Transformer"}, "unknown architecture"),
+    ({"sha256": "abc"}, "sha256 must be 64 hex digits"),
+])
+def test_bad_metadata_is_refused_with_the_reason(model_path, changes, message):
+    edit_metadata(model_path, **changes)
+    with pytest.raises(ModelLoadError, match=message):
+        load_model(model_path)
+
+
+def test_label_set_and_window_expectations(model_path):
     with pytest.raises(ModelLoadError, match="window N1 = 256, expected 1024"):
         load_model(model_path, expect_window=1024)
-    with pytest.raises(ModelLoadError, match="fusion"):
-        load_model(model_path, expect_fusion=Fusion(mode="fused"))
     meta = json.loads(metadata_path(model_path).read_text())
-    meta["labels"] = meta["labels"][:-1]
-    metadata_path(model_path).write_text(json.dumps(meta))
+    edit_metadata(model_path, labels=meta["labels"][:-1])
     with pytest.raises(ModelLoadError, match="another label set"):
         load_model(model_path)
 
 
 def test_weights_that_do_not_fit_the_declared_shape(model_path):
-    meta = json.loads(metadata_path(model_path).read_text())
-    meta["window"] = 512
-    metadata_path(model_path).write_text(json.dumps(meta))
+    edit_metadata(model_path, window=512)
     with pytest.raises(ModelLoadError, match="do not fit"):
         load_model(model_path)
 
@@ -93,3 +124,16 @@ def test_corrupt_metadata(model_path):
     metadata_path(model_path).write_text("{not json")
     with pytest.raises(ModelLoadError, match="corrupt metadata"):
         load_model(model_path)
+
+
+def test_a_model_from_before_the_residual_front_end_still_loads(tmp_path):
+    old = load_model(write_untrained_model(tmp_path / "old.pt", kind="two_channel", context=True))
+    assert old.spec.kind == "two_channel" and old.spec.channels == 18
+
+
+@pytest.mark.parametrize("changes", [{"window": "abc"}, {"operating_point": {"class_prior": [0.0] * 10, "alpha": 1}}])
+def test_evaluate_refuses_a_bad_model_without_a_traceback(tmp_path, model_path, changes):
+    edit_metadata(model_path, **changes)
+    result = subprocess.run([executable("evaluate"), "--model", str(model_path), "--data", str(tmp_path)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "evaluate:" in result.stderr and "Traceback" not in result.stderr
