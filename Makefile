@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model bags dataset clean
+.PHONY: venv test demo bench compare model evaluate bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -39,7 +39,12 @@ demo: $(STAMP)
 # The training data of the shipped model (git-ignored; minutes on 2 cores).
 GENERALIZATION := data/generalization/dataset.json
 $(GENERALIZATION): | $(STAMP)
-	$(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --out data/generalization
+	$(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --mismatch 0.1 --out data/generalization
+
+# Unseen episodes (a seed never used in training, no mismatch): the README's evaluation.
+UNSEEN := data/unseen/dataset.json
+$(UNSEEN): | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261215 --out data/unseen
 
 # Benchmarks quoted in README.md (each prints its figures and writes results/).
 bench: $(STAMP) $(GENERALIZATION)
@@ -48,6 +53,8 @@ bench: $(STAMP) $(GENERALIZATION)
 	$(BIN)/python bench/bench_replay.py
 	$(BIN)/python bench/bench_dashboards.py
 	$(BIN)/python bench/bench_train.py
+	$(BIN)/python bench/bench_mismatch.py
+	$(BIN)/python bench/bench_inference.py
 
 # The classifier comparison and the N1 sweep (results/compare_*.md, seeds_dcnn.md, window_sweep.md).
 # Hours on 2 cores; resumable (finished runs are cached under data/bench_cache/).
@@ -57,9 +64,14 @@ compare: $(STAMP) $(GENERALIZATION)
 	$(BIN)/python bench/sweep_window.py
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
-MODEL_ARGS := --window 1024 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
+MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
 model: $(STAMP) $(GENERALIZATION)
 	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)
+
+# Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
+evaluate: $(STAMP) $(UNSEEN)
+	$(BIN)/evaluate --data data/unseen --split all --hop 64 --out results/eval_unseen
+	$(BIN)/evaluate --data data/unseen --split all --hop 64 --no-commands --out results/eval_unseen_no_commands
 
 # Reproduce the shipped scenario bags (bags/*.mcap).
 bags: $(STAMP)

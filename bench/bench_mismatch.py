@@ -1,0 +1,114 @@
+"""Model mismatch: how the shipped model does when the arm is not its URDF.
+
+    .venv/bin/python bench/bench_mismatch.py [--levels 0 0.05 0.1 0.2] [--episodes 60] [--healthy-minutes 10]
+
+For each mismatch level m (sim_joint/mismatch.py: link masses, centres of mass and
+inertias, friction, reflected inertia and the payload of the PLANT off by up to m, the
+controller and the monitor on the nominal model with the payload estimate):
+1. a fresh generalization dataset (seed 3100 + level index, `generate_dataset
+   --mismatch-fixed m`) scored window by window as `evaluate` does: balanced, observable
+   balanced, set accuracy and mean set size, per-class recall;
+2. `healthy_minutes` of a healthy arm at that mismatch (random trajectories, payloads and
+   noise; 1 min episodes) replayed through MonitorPipeline as the monitor runs: label
+   changes to a fault are false alarms, reported per joint-hour and per joint.
+Writes results/bench_mismatch.csv/.json and prints the tolerance: the largest level with
+no healthy false alarm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import print_table, write_results
+
+from fault_monitor.evaluate import evaluate
+from fault_monitor.labels import CODES
+from fault_monitor.model_io import load_model
+from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
+from fault_monitor.pipeline.feed import feed_arrays
+from fault_monitor.robot_model import RobotParameters, build_robot_model
+from sim_joint.generate_dataset import generate
+from sim_joint.mismatch import ModelMismatch
+from sim_joint.protocols import random_trajectory
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import ArmSimulator, NoiseConfig, SimConfig
+
+MS = 1_000_000
+EPISODE_S = 60.0
+KEYS = ("q_sensor", "v_sensor", "tau_meas", "q_ref", "qd_ref", "tau_cmd")
+
+
+def window_scores(model, level: float, episodes: int, seed: int, root: Path) -> dict:
+    data = root / f"mismatch_{level:g}"
+    generate("generalization", data, seed, episodes, progress=False, mismatch_fixed=level)
+    summary, _, _ = evaluate(model, data, "all", 64)
+    seen = summary.get("observability", {})
+    return {"balanced_pct": round(100 * summary["balanced_accuracy"], 2),
+            "observable_balanced_pct": round(100 * (seen.get("observable_balanced_accuracy") or 0.0), 2),
+            "set_accuracy_pct": round(100 * (seen.get("set_accuracy") or 0.0), 2),
+            "mean_set_size": seen.get("mean_set_size"),
+            "recall_pct": {c: (None if m["recall"] is None else round(100 * m["recall"], 1))
+                           for c, m in summary["per_class"].items()}}
+
+
+def healthy_alarms(model, level: float, minutes: float, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    alarms_by_joint = dict.fromkeys(JOINT_NAMES, 0)
+    seconds = 0.0
+    for e in range(max(1, int(round(minutes * 60 / EPISODE_S)))):
+        payload = float(rng.uniform(0.0, 3.0))
+        config = SimConfig(trajectory=random_trajectory(rng), payload_kg=payload,
+                           noise=NoiseConfig(scale=float(rng.uniform(0.5, 2.0))), seed=int(rng.integers(1 << 31)),
+                           mismatch=ModelMismatch(level, seed=int(rng.integers(1 << 31))))
+        streams = ArmSimulator(config).run(int(EPISODE_S * 1000))
+        robot = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=payload))
+        pipeline = MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES), robot, clock_ns=lambda: 0)
+        stamps = (10_000 + e * 100_000 + np.arange(int(EPISODE_S * 1000))) * MS
+        out = feed_arrays(pipeline, stamps, JOINT_NAMES, {k: streams[k] for k in KEYS})
+        previous = [None] * len(JOINT_NAMES)
+        for _, verdicts in out.hops:
+            for j, v in enumerate(verdicts):
+                if v.label is not None and v.label is not previous[j] and v.label.is_fault:
+                    alarms_by_joint[v.joint] += 1
+                previous[j] = v.label
+        seconds += EPISODE_S
+    joint_hours = seconds * len(JOINT_NAMES) / 3600.0
+    return {"healthy_minutes": round(seconds / 60, 1), "healthy_false_alarms": sum(alarms_by_joint.values()),
+            "false_alarms_per_joint_hour": round(sum(alarms_by_joint.values()) / joint_hours, 2),
+            "false_alarms_by_joint": alarms_by_joint}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", type=Path, default=None)
+    parser.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.05, 0.1, 0.2])
+    parser.add_argument("--episodes", type=int, default=60)
+    parser.add_argument("--healthy-minutes", type=float, default=10.0)
+    args = parser.parse_args()
+    model = load_model(args.model)
+    model.use_backend(threads=1)
+    rows, started = [], time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, level in enumerate(args.levels):
+            scores = window_scores(model, level, args.episodes, 3100 + i, Path(tmp))
+            alarms = healthy_alarms(model, level, args.healthy_minutes, 4100 + i)
+            rows.append({"mismatch_pct": round(100 * level, 1), **{k: v for k, v in scores.items() if k != "recall_pct"},
+                         **{k: v for k, v in alarms.items() if k != "false_alarms_by_joint"},
+                         **{f"recall_{c}": scores["recall_pct"][c] for c in CODES},
+                         **{f"alarms_{j}": n for j, n in alarms["false_alarms_by_joint"].items()}})
+            print_table([{k: rows[-1][k] for k in list(rows[-1])[:9]}])
+    tolerant = [r["mismatch_pct"] for r in rows if r["healthy_false_alarms"] == 0]
+    tolerance = max(tolerant) if tolerant else None
+    print_table([{k: r[k] for k in list(r)[:9]} for r in rows])
+    print(f"largest mismatch without a healthy false alarm: {tolerance} %")
+    write_results("bench_mismatch", rows, {"model": model.model_id, "episodes_per_level": args.episodes,
+                                           "tolerance_pct": tolerance, "seconds": round(time.perf_counter() - started)})
+
+
+if __name__ == "__main__":
+    main()
