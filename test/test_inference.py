@@ -168,6 +168,29 @@ def test_a_module_without_a_lean_form_is_exported_as_it_is(tmp_path):
     assert_equal_logits(fallback.logits(x), torch_reference(module, x))
 
 
+class CopysignModule(torch.nn.Module):
+    """A forward the exporter cannot write (it has no copysign): the DCNN's own, before."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv = torch.nn.Conv1d(4, 3, 5)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv(torch.log(x.abs() + 1.0).copysign(x)).mean(dim=2)
+
+
+def test_a_module_onnx_cannot_take_runs_through_torch_or_is_refused(tmp_path, caplog):
+    module = CopysignModule().eval()
+    with caplog.at_level(logging.WARNING, logger=LOGGER):
+        backend = InferenceBackend.for_module(module, "copysign", (4, 64), cache_dir=tmp_path)
+    assert backend.name == "torch" and "onnxruntime failed" in backend.describe()
+    assert "ONNX Runtime backend for copysign not built" in caplog.text and "copysign" in caplog.text
+    x = np.random.default_rng(0).standard_normal((6, 4, 64)).astype(np.float32)
+    np.testing.assert_array_equal(backend.logits(x), torch_reference(module, x))   # the module itself runs
+    with pytest.raises(BackendUnavailable, match="plain"):
+        InferenceBackend.for_module(module, "copysign", (4, 64), prefer="onnx", cache_dir=tmp_path)
+
+
 class ScaledDCNN(DCNN):
     """A redesigned forward the lean form does not know about (an input gain)."""
 

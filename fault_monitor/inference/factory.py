@@ -34,7 +34,7 @@ def import_runtime() -> tuple[ModuleType | None, str]:
     try:
         importlib.import_module("onnx")      # torch's exporter writes the graph through it
         return importlib.import_module("onnxruntime"), ""
-    except (ImportError, OSError) as exc:
+    except Exception as exc:  # noqa: BLE001 -- a missing or broken install alike means: torch
         return None, f"{type(exc).__name__}: {exc}"
 
 
