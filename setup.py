@@ -11,6 +11,7 @@ EXECUTABLES = {
     "generate_dataset": "sim_joint.generate_dataset:main",
     "monitor": "fault_monitor.ros.monitor_node:main",
     "train": "fault_monitor.train:main",
+    "calibrate": "fault_monitor.calibrate:main",
     "evaluate": "fault_monitor.evaluate:main",
     "record": "fault_monitor.ros.record_node:main",
     "replay": "fault_monitor.replay.cli:main",

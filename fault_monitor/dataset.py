@@ -64,7 +64,8 @@ def write_header(root: Path, protocol: str, seed: int, joint_names: tuple[str, .
 def write_episode(root: Path, spec: dict, arrays: dict[str, np.ndarray]) -> EpisodeRecord:
     """Write one episode's arrays (float streams stored as float32, `label` as int8)."""
     name = f"episodes/{int(spec['episode_id']):06d}.npz"
-    stored = {k: (v.astype(np.int8) if k == "label" else v.astype(np.float32)) for k, v in arrays.items()}
+    stored = {k: (v.astype(np.int8) if k == "label" else v if k == "calibration" else v.astype(np.float32))
+              for k, v in arrays.items()}
     np.savez_compressed(root / name, **stored)
     return EpisodeRecord(spec=spec, file=name)
 

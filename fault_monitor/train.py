@@ -31,9 +31,8 @@ from fault_monitor.model_metadata import describe_and_save
 from fault_monitor.model_input import KINDS, InputSpec
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
-from fault_monitor.robot_model import RobotParameters, build_robot_model
 from fault_monitor.training import TrainConfig, fit, normalisation
-from fault_monitor.windows import SIGNAL, build_windows, episode_signals
+from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
 
 DEFAULT_WINDOW = 512
 DEFAULT_HOP = 64
@@ -51,8 +50,7 @@ def calibrate_residual_noise(dataset: Dataset, config: ResidualConfig = Residual
     stds = []
     for record in healthy:
         arrays = dataset.load(record)
-        payload = float(record.spec.get("payload_estimate_kg", record.spec.get("payload_kg", 0.0)))
-        robot = build_robot_model(None, names, RobotParameters(payload_kg=payload))
+        robot = episode_robot(record, arrays, names)
         block = ResidualFilter(robot, config).process(arrays["q_sensor"], arrays["v_sensor"], arrays["tau_meas"])
         stds.append(block.r_m[WARM_UP_SAMPLES:].std(axis=0))
     noise = np.maximum(np.median(np.asarray(stds), axis=0), 1e-4)

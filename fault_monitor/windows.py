@@ -23,6 +23,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from fault_monitor.dataset import Dataset, EpisodeRecord
+from fault_monitor.identification import Calibration, calibrated
 from fault_monitor.labels import HEALTHY
 from fault_monitor.model_input import InputSpec
 from fault_monitor.observability import HIDDEN_MODES, SIGNAL, ObservabilityConfig, canonical_labels, hidden_modes
@@ -102,14 +103,23 @@ def _label_runs(labels: np.ndarray) -> np.ndarray:
     return np.arange(labels.shape[0]) - np.maximum.accumulate(starts) + 1
 
 
+def episode_robot(record: EpisodeRecord, arrays: dict[str, np.ndarray], joint_names: tuple[str, ...]):
+    """The episode's robot model as its monitor knows it: the payload the controller was told,
+    and the arm's identified dynamics when the dataset carries them."""
+    robot = build_robot_model(None, joint_names, RobotParameters(payload_kg=float(record.spec.get("payload_kg", 0.0))))
+    if "calibration" in arrays:
+        robot = calibrated(robot, Calibration.from_array(arrays["calibration"], joint_names,
+                                                         f"episode {record.episode_id}"))
+    return robot
+
+
 def episode_signals(record: EpisodeRecord, arrays: dict[str, np.ndarray], spec: InputSpec,
                     joint_names: tuple[str, ...]) -> np.ndarray:
     """(J, C, T) per-joint signals of one episode, through the monitor's own stages."""
     streams = {name: arrays[name].T.astype(np.float64) for name in ("q_sensor", "v_sensor", "q_ref", "tau_meas",
                                                                   "tau_cmd")}
     if spec.kind == "residual":
-        payload = float(record.spec.get("payload_estimate_kg", record.spec.get("payload_kg", 0.0)))
-        robot = build_robot_model(None, joint_names, RobotParameters(payload_kg=payload))
+        robot = episode_robot(record, arrays, joint_names)
         block = ResidualFilter(robot, spec.residual).process(arrays["q_sensor"], arrays["v_sensor"],
                                                              arrays["tau_meas"])
         streams |= {name: getattr(block, name).T for name in RESIDUAL_FIELDS}

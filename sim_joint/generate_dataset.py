@@ -9,6 +9,11 @@ inertias, friction, rotor inertia, payload; sim_joint/mismatch.py); --mismatch-f
 every episode magnitude M (benches). episodes.jsonl stores each episode's magnitude
 (`mismatch`) and the payload ESTIMATE (`payload_kg`): what the controller and a monitor know.
 
+Every episode also carries the identified dynamics of its own plant (`calibration`, from a
+healthy commissioning run on other trajectories: sim_joint/calibration_run.py), which is what
+the monitor uses for that arm; --no-calibration leaves them out (the monitor then uses the
+nominal URDF).
+
 Deterministic per seed (each episode has its own seed derived from the dataset seed and
 its id), parallel over the available cores, one episode in memory per worker.
 """
@@ -26,6 +31,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
+from sim_joint.calibration_run import CALIBRATION_SEGMENT_S, CALIBRATION_SEGMENTS, calibrate_episode, calibration_array
 from sim_joint.integrator import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
 from sim_joint.mismatch import MAX_MISMATCH
 from sim_joint.protocols import PROTOCOLS, EpisodeSpec, episodes_for
@@ -33,24 +39,29 @@ from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import STREAMS, ArmSimulator
 
 
-def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR) -> dict:
-    """Run one episode; returns every stream (n, 6) and `label`."""
+def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = False) -> dict:
+    """Run one episode; returns every stream (n, 6), `label`, and with `calibration` the
+    identified dynamics of its plant."""
     sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
     out = sim.run(spec.num_samples)
-    return {name: out[name] for name in STREAMS} | {"label": out.label}
+    arrays = {name: out[name] for name in STREAMS} | {"label": out.label}
+    if calibration:
+        arrays["calibration"] = calibration_array(calibrate_episode(spec, integrator))
+    return arrays
 
 
-def _work(args: tuple[Path, dict, str]) -> tuple[EpisodeRecord, float]:
-    root, spec_dict, integrator = args
+def _work(args: tuple[Path, dict, str, bool]) -> tuple[EpisodeRecord, float]:
+    root, spec_dict, integrator, calibration = args
     start = time.process_time()
-    arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator)
+    arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator, calibration)
     record = write_episode(root, spec_dict, arrays)
     return record, time.process_time() - start
 
 
 def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = None, workers: int | None = None,
              progress: bool = True, limit: int | None = None, mismatch_max: float = 0.0,
-             mismatch_fixed: float | None = None, integrator: str = DEFAULT_INTEGRATOR) -> dict:
+             mismatch_fixed: float | None = None, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = True
+             ) -> dict:
     """Write the dataset; returns throughput figures (simulated s per CPU s).
 
     limit keeps only the first `limit` episodes of the protocol (quick checks); mismatch_max
@@ -60,10 +71,12 @@ def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = Non
     specs = episodes_for(protocol, seed, num_episodes, mismatch_max, mismatch_fixed)[:limit]
     mismatch = ({"mode": "fixed", "magnitude": mismatch_fixed} if mismatch_fixed is not None
                 else {"mode": "uniform", "max": mismatch_max} if mismatch_max else {"mode": "none"})
-    write_header(out, protocol, seed, JOINT_NAMES, STREAMS,
-                 {"num_episodes": len(specs), "mismatch": mismatch, "integrator": integrator})
+    header = {"num_episodes": len(specs), "mismatch": mismatch, "integrator": integrator,
+              "calibration": {"segments": CALIBRATION_SEGMENTS, "segment_s": CALIBRATION_SEGMENT_S} if calibration
+              else None}
+    write_header(out, protocol, seed, JOINT_NAMES, STREAMS, header)
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
-    jobs = [(out, spec.to_dict(), integrator) for spec in specs]
+    jobs = [(out, spec.to_dict(), integrator, calibration) for spec in specs]
     cpu = 0.0
     wall = time.perf_counter()
     records = []
@@ -87,6 +100,8 @@ def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = Non
             pool.join()
     wall = time.perf_counter() - wall
     simulated = sum(spec.duration_s for spec in specs)
+    if calibration:  # the commissioning runs are simulated too
+        simulated += len(specs) * CALIBRATION_SEGMENTS * CALIBRATION_SEGMENT_S
     return {"episodes": len(specs), "simulated_s": simulated, "cpu_s": cpu, "wall_s": wall,
             "realtime_per_core": simulated / cpu if cpu else float("nan"), "workers": workers}
 
@@ -103,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, default=None, help="only the first N episodes (quick checks)")
     parser.add_argument("--integrator", choices=tuple(INTEGRATORS), default=DEFAULT_INTEGRATOR,
                         help="the plant's integrator (sim_joint/integrator.py); euler_0.1ms reproduces older datasets")
+    parser.add_argument("--no-calibration", action="store_true",
+                        help="leave out each episode's identified dynamics (the monitor then uses the nominal URDF)")
     mismatch = parser.add_mutually_exclusive_group()
     mismatch.add_argument("--mismatch", type=float, default=0.0, metavar="M",
                           help=f"plant-versus-model mismatch drawn per episode uniform in [0, M], M <= {MAX_MISMATCH} "
@@ -120,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.protocol == "paper" and (args.mismatch or args.mismatch_fixed is not None):
         parser.error("--mismatch and --mismatch-fixed apply to the generalization protocol only")
     stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers, limit=args.limit,
-                     mismatch_max=args.mismatch, mismatch_fixed=args.mismatch_fixed, integrator=args.integrator)
+                     mismatch_max=args.mismatch, mismatch_fixed=args.mismatch_fixed, integrator=args.integrator,
+                     calibration=not args.no_calibration)
     print(f"wrote {stats['episodes']} episodes ({stats['simulated_s']:.0f} simulated s) to {args.out} in "
           f"{stats['wall_s']:.1f} s wall; {stats['realtime_per_core']:.1f}x real time per core")
     return 0

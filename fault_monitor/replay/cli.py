@@ -49,6 +49,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, default=None, help="model .pt (default: the shipped model)")
     p.add_argument("--payload", type=float, default=None, metavar="KG",
                    help="payload the controller was told (default: the bag's metadata, else 0 with a note)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="JSON",
+                   help="the arm's identified dynamics (`calibrate` on a healthy bag; default: the URDF's)")
     p.add_argument("--topic-map", action="append", default=[], metavar="FROM:=TO")
     p.add_argument("--joint-map", action="append", default=[], metavar="BAG:=MONITORED")
     p.add_argument("--joints", default=None,
@@ -75,7 +77,7 @@ def options_from(args: argparse.Namespace) -> ReplayOptions:
     return ReplayOptions(joints=tuple(args.joints.split(",")) if args.joints else (), hop=args.hop,
                          debounce=args.debounce, confidence_threshold=args.confidence_threshold, threads=args.threads,
                          topic_map=parse_map(args.topic_map, "topic"), joint_map=parse_map(args.joint_map, "joint"),
-                         payload_kg=args.payload)
+                         payload_kg=args.payload, calibration=args.calibration)
 
 
 def replay_one(args: argparse.Namespace, bag: Path, options: ReplayOptions) -> int:

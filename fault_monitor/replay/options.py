@@ -10,6 +10,7 @@ position), and verdicts are named back with the monitored names for every report
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from dataclasses import dataclass, field
 
 STATES, COMMANDS, TRUTH = "/joint_states", "/joint_commands", "/fault_truth"
@@ -47,6 +48,7 @@ class ReplayOptions:
     topic_map: dict[str, str] = field(default_factory=dict)    # bag topic -> monitor topic
     joint_map: dict[str, str] = field(default_factory=dict)    # bag joint -> monitored joint
     payload_kg: float | None = None               # None: the bag's metadata, else 0 with a note
+    calibration: Path | None = None               # identified dynamics (calibrate), else the URDF's
     robot_name: str = "aubo_i3"
     timeline: bool = True                         # write the timeline PNG with the report
 

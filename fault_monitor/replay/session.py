@@ -30,6 +30,7 @@ from fault_monitor.replay.options import (COMMANDS, DIAGNOSTIC_ARRAY, DIAGNOSTIC
                                           STATES, STREAM_OF_TOPIC, TRUTH, ReplayOptions, UsageError)
 from fault_monitor.replay.outputs import prepare_directory
 from fault_monitor.replay.timeline import CLASSIFYING, LabelChanges
+from fault_monitor.identification import Calibration, calibrated
 from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message, status_values
 from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
@@ -155,12 +156,15 @@ class OfflineSession:
             self.truth_undecodable += 1
 
 
-def robot_for(model: LoadedModel, monitored: tuple[str, ...], payload: Payload) -> RobotModel | None:
-    """The robot model the residual input needs (the shipped URDF with the payload), else None."""
+def robot_for(model: LoadedModel, monitored: tuple[str, ...], payload: Payload,
+              calibration: Path | None = None) -> RobotModel | None:
+    """The robot model the residual input needs (the shipped URDF with the payload, and the arm's
+    identified dynamics when given), else None."""
     if model.spec.kind != "residual":
         return None
     try:
-        return build_robot_model(None, monitored, RobotParameters(payload_kg=payload.kg))
+        robot = build_robot_model(None, monitored, RobotParameters(payload_kg=payload.kg))
+        return calibrated(robot, Calibration.load(calibration)) if calibration is not None else robot
     except RobotModelError as exc:
         raise UsageError(f"robot model: {exc}") from None
 
@@ -186,7 +190,7 @@ def run_session(bag: Path, model: LoadedModel, options: ReplayOptions, out: Path
         raise UsageError(f"--joints: {len(monitored)} joints given; the model diagnoses {len(model.joint_names)} "
                          f"({', '.join(model.joint_names)}): name that many, in its order")
     payload = resolve_payload(options.payload_kg, bag, model.spec.kind == "residual")
-    robot = robot_for(model, monitored, payload)
+    robot = robot_for(model, monitored, payload, options.calibration)
     set_threads(options.threads)
     reader = open_bag(bag)
     writer = None

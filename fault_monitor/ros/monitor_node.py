@@ -32,7 +32,8 @@ from std_srvs.srv import Trigger
 
 from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, PipelineOutput
-from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
+from fault_monitor.identification import Calibration, calibrated
+from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message
 from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.ros.monitor_parameters import PARAMETERS, RUNTIME
@@ -40,6 +41,8 @@ from fault_monitor.ros.qos import DIAGNOSTICS_QOS, FAULT_LABEL_QOS, JOINT_INPUT_
 from fault_monitor.ros.params import declare, first_problem, handle_help, reject_reason
 from fault_monitor.ros.run import StartupError, run_node
 
+# The stale check's period: STALE comes within stale_timeout plus this (the pipeline says it once per hop).
+TICK_S = 0.01
 DESCRIPTION_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -64,8 +67,8 @@ class MonitorNode(Node):
         joints = tuple(values["joints"])
         self.robot_parameters = robot_parameters(values)
         try:
-            robot = build_robot_model(values["robot_description"] or None, joints, self.robot_parameters) \
-                if model.spec.kind == "residual" else None
+            self.calibration = Calibration.load(values["calibration"]) if values["calibration"] else None
+            robot = self._robot(values["robot_description"] or None) if model.spec.kind == "residual" else None
             config = PipelineConfig(joints=joints, hop=int(values["hop_ms"]), debounce=int(values["debounce"]),
                                     confidence_threshold=float(values["confidence_threshold"]),
                                     stale_timeout_s=float(values["stale_timeout"]))
@@ -86,7 +89,7 @@ class MonitorNode(Node):
             self.create_subscription(String, values["robot_description_topic"], self._on_robot_description,
                                      DESCRIPTION_QOS)
         self.create_service(Trigger, "~/clear_latched", self._on_clear_latched)
-        self.tick_timer = self.create_timer(config.hop / 1000.0, self._on_tick)
+        self.tick_timer = self.create_timer(TICK_S, self._on_tick)
         self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"monitoring {len(joints)} joints with {model.model_id} (N1 = {model.window}, "
@@ -114,8 +117,7 @@ class MonitorNode(Node):
 
     def _on_robot_description(self, msg: String) -> None:
         try:
-            robot = build_robot_model(msg.data, self.pipeline.joints, self.robot_parameters,
-                                      source=f"/{self.robot_description_topic.lstrip('/')}")
+            robot = self._robot(msg.data, source=f"/{self.robot_description_topic.lstrip('/')}")
         except RobotModelError as exc:
             self.diagnostics_task.robot_problem = str(exc)
             self.get_logger().error(f"/robot_description refused, keeping the model in use: {exc}")
@@ -124,6 +126,11 @@ class MonitorNode(Node):
         self.diagnostics_task.robot = robot
         self.diagnostics_task.robot_problem = ""
         self.get_logger().info("robot model from /robot_description")
+
+    def _robot(self, description: str | None, source: str | None = None) -> RobotModel:
+        robot = build_robot_model(description, tuple(self.get_parameter("joints").value), self.robot_parameters,
+                                  source=source)
+        return calibrated(robot, self.calibration) if self.calibration is not None else robot
 
     def _on_clear_latched(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         cleared = self.pipeline.clear_latches()
@@ -150,8 +157,6 @@ class MonitorNode(Node):
             self.pipeline.config = dataclasses.replace(self.pipeline.config, **changes)
             self.pipeline.tracker.debounce = self.pipeline.config.debounce
             self.pipeline.tracker.confidence_threshold = self.pipeline.config.confidence_threshold
-            if "hop" in changes:
-                self.tick_timer.timer_period_ns = int(changes["hop"]) * 1_000_000
         return SetParametersResult(successful=True)
 
 

@@ -46,6 +46,8 @@ PARAMETERS = [
               "empty: the shipped models/aubo_i3.urdf until /robot_description publishes one", read_only=True),
     ParamSpec("robot_description_topic", "robot_description", "std_msgs/String topic with the URDF (transient "
               "local, robot_state_publisher's convention); used when robot_description is empty", read_only=True),
+    ParamSpec("calibration", "", "the arm's identified dynamics (`calibrate` on a healthy bag, JSON); empty: the "
+              "URDF's inertias with friction and armature below", read_only=True),
     ParamSpec("payload_kg", 0.0, f"payload at the flange as configured on the controller, 0..rated_payload_kg",
               in_range(0.0, 1000.0), read_only=True),
     ParamSpec("rated_payload_kg", RATED_PAYLOAD_KG, "the arm's rated payload (a larger payload_kg is refused)",

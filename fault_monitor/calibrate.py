@@ -1,0 +1,108 @@
+"""`calibrate`: identify an arm's dynamics from a bag of it running HEALTHY, for the monitor.
+
+    calibrate healthy_run.mcap -o arm_calibration.json [--payload 1.5] [--joint-map j1:=shoulder_joint ...]
+    monitor --ros-args -p calibration:=arm_calibration.json
+    replay robot.mcap --calibration arm_calibration.json
+
+Reads /joint_states (position, velocity, effort = measured torque) from any bag format
+replay reads, splits it into stretches of consecutive 1 ms samples (at least 1 s each),
+and fits the link inertial parameters, friction and reflected rotor inertia to them
+(fault_monitor/identification.py). Prints, per joint, the filtered torque residual with the
+URDF and with the identified model: what model error the monitor no longer sees. Run it on
+a minute or more of varied motion; directions the run does not excite keep the URDF's values.
+Exit status 2 when the bag gives no usable stretch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from fault_monitor.bag import BagError, open_bag
+from fault_monitor.identification import identify
+from fault_monitor.pipeline.decode import decode_joint_states
+from fault_monitor.replay.metadata import resolve_payload
+from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
+from fault_monitor.ros.monitor_parameters import DEFAULT_JOINTS
+
+MIN_STRETCH = 1000      # samples (1 s)
+
+
+def read_states(bag: Path, topic: str, joints: tuple[str, ...], joint_map: dict[str, str]) -> list[np.ndarray]:
+    """Stretches (T, 3, J) of consecutive samples: position, velocity, effort of the monitored joints."""
+    datas = []
+    with open_bag(bag) as reader:
+        for m in reader:
+            if m.topic == topic:
+                datas.append(m.data)
+    rows = decode_joint_states("joint_states", datas, Counter())
+    stamps, values = [], []
+    for run in rows:
+        names = [joint_map.get(n, n) for n in run.names]
+        if not set(joints) <= set(names) or run.columns.get("velocity") is None:
+            continue
+        cols = [names.index(n) for n in joints]
+        stamps.append(run.stamps_ns)
+        values.append(np.stack([run.columns[f][:, cols] for f in ("position", "velocity", "effort")], axis=1))
+    if not stamps:
+        return []
+    stamps_all, values_all = np.concatenate(stamps), np.concatenate(values)
+    order = np.argsort(stamps_all, kind="stable")
+    index = (stamps_all[order] + 500_000) // 1_000_000
+    values_all = values_all[order]
+    breaks = np.flatnonzero(np.diff(index) != 1) + 1
+    return [part for part in np.split(values_all, breaks) if len(part) >= MIN_STRETCH
+            and np.isfinite(part).all()]
+
+
+def parse_map(pairs: list[str]) -> dict[str, str]:
+    out = {}
+    for pair in pairs:
+        source, sep, target = pair.partition(":=")
+        if not (sep and source and target):
+            raise ValueError(f"--joint-map {pair!r}: expected FROM:=TO")
+        out[source] = target
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="calibrate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("bag", type=Path)
+    parser.add_argument("-o", "--output", type=Path, default=Path("calibration.json"))
+    parser.add_argument("--topic", default="/joint_states")
+    parser.add_argument("--robot-description", default=None, help="URDF file or text (default: the shipped URDF)")
+    parser.add_argument("--payload", type=float, default=None,
+                        help="payload as configured on the controller, kg (default: the bag's metadata, else 0)")
+    parser.add_argument("--joints", default=",".join(DEFAULT_JOINTS), help="comma-separated monitored joints")
+    parser.add_argument("--joint-map", action="append", default=[], metavar="FROM:=TO")
+    args = parser.parse_args(argv)
+    joints = tuple(j for j in args.joints.split(",") if j)
+    try:
+        payload = resolve_payload(args.payload, args.bag, True)
+        if payload.note:
+            print(f"calibrate: {payload.note}", file=sys.stderr)
+        robot = build_robot_model(args.robot_description, joints, RobotParameters(payload_kg=payload.kg))
+        stretches = read_states(args.bag, args.topic, joints, parse_map(args.joint_map))
+        if not stretches:
+            raise ValueError(f"{args.bag}: no stretch of {MIN_STRETCH} consecutive 1 ms samples of {args.topic} with "
+                             f"position, velocity and effort of {', '.join(joints)}")
+        calibration = identify(robot, [(s[:, 0], s[:, 1], s[:, 2]) for s in stretches], source=str(args.bag))
+    except (BagError, RobotModelError, ValueError) as exc:
+        print(f"calibrate: {exc}", file=sys.stderr)
+        return 2
+    calibration.save(args.output)
+    samples = sum(len(s) for s in stretches)
+    print(f"identified from {samples} samples in {len(stretches)} stretch(es) of {args.bag}; wrote {args.output}")
+    print("joint            residual rms with the URDF -> identified (N m, filtered)")
+    for name, before, after in zip(joints, calibration.rms_nominal, calibration.rms_identified):
+        print(f"{name:16s} {before:8.4f} -> {after:8.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""Identifying the arm's dynamics from a healthy run: model error stops showing as sensor faults."""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import executable
+from model_fixtures import write_untrained_model
+
+from fault_monitor.bag.samples import write_ros1
+from fault_monitor.identification import Calibration, calibrated, identify
+from fault_monitor.residuals import ResidualFilter
+from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
+from sim_joint.messages import joint_state
+from sim_joint.mismatch import ModelMismatch
+from sim_joint.protocols import random_trajectory
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import ArmSimulator, SimConfig
+
+PAYLOAD = 1.5
+
+
+def run(mismatch, trajectory_seed, seconds, seed=3):
+    config = SimConfig(trajectory=random_trajectory(np.random.default_rng(trajectory_seed)), payload_kg=PAYLOAD,
+                       seed=seed, mismatch=ModelMismatch(mismatch, seed=7))
+    s = ArmSimulator(config).run(int(seconds * 1000))
+    return s["q_sensor"], s["v_sensor"], s["tau_meas"]
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=PAYLOAD))
+
+
+def healthy_offset_z(robot, streams):
+    b = ResidualFilter(robot).process(*streams)
+    return np.abs((b.offset / b.offset_std)[2000:].mean(axis=0)), np.sqrt((b.r_m[2000:] ** 2).mean(axis=0))
+
+
+@pytest.fixture(scope="module")
+def at_ten_percent(nominal):
+    segments = [run(0.1, 100 + s, 8.0, seed=10 + s) for s in range(6)]
+    return calibrated(nominal, identify(nominal, segments, source="test")), run(0.1, 999, 5.0)
+
+
+def test_a_mismatched_arm_looks_faulty_with_the_urdf_and_healthy_identified(nominal, at_ten_percent):
+    identified, unseen = at_ten_percent       # a trajectory the identification never saw
+    z_nominal, rms_nominal = healthy_offset_z(nominal, unseen)
+    z_identified, rms_identified = healthy_offset_z(identified, unseen)
+    assert z_nominal[1:5].max() > 30           # 10 % model error reads as a sensor offset of tens of sigma
+    assert z_identified.max() < 6 and (rms_identified[:4] < 0.06).all()
+    assert (rms_identified < rms_nominal).all() or rms_nominal.max() < 0.06
+
+
+def test_identifying_a_perfect_model_changes_little(nominal):
+    segments = [run(0.0, 200 + s, 8.0, seed=20 + s) for s in range(6)]
+    identified = calibrated(nominal, identify(nominal, segments))
+    unseen = run(0.0, 998, 5.0)
+    _, rms_nominal = healthy_offset_z(nominal, unseen)
+    z, rms = healthy_offset_z(identified, unseen)
+    assert (rms <= 1.2 * rms_nominal + 1e-3).all() and z.max() < 6
+
+
+def test_a_calibration_survives_its_file(tmp_path, nominal):
+    calibration = identify(nominal, [run(0.05, 300, 6.0)], source="file test")
+    calibration.save(tmp_path / "c.json")
+    again = Calibration.load(tmp_path / "c.json")
+    assert np.array_equal(again.inertial, calibration.inertial) and again.joints == tuple(JOINT_NAMES)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{not json", "cannot read the calibration"),
+    ('{"format": "other"}', "not a fault_monitor calibration"),
+    ('{"format": "fault_monitor.calibration/1", "joints": ["a"], "inertial": [1], "friction": [1], '
+     '"armature": [1], "samples": 1}', "10 per body"),
+])
+def test_bad_calibration_files_are_refused(tmp_path, text, message):
+    (tmp_path / "c.json").write_text(text)
+    with pytest.raises(RobotModelError, match=message):
+        Calibration.load(tmp_path / "c.json")
+
+
+def test_a_calibration_for_other_joints_is_refused(nominal):
+    calibration = identify(nominal, [run(0.0, 301, 6.0)])
+    calibration.joints = ("a", "b", "c", "d", "e", "f")
+    with pytest.raises(RobotModelError, match="made for joints"):
+        calibrated(nominal, calibration)
+
+
+def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_env):
+    y, yd, tau = run(0.1, 400, 6.0)
+    t0 = 1_700_000_000 * 10 ** 9
+    messages = [("/joint_states", joint_state(list(JOINT_NAMES), t0 + k * 10 ** 6, y[k], yd[k], tau[k]), t0 + k * 10 ** 6)
+                for k in range(len(y))]
+    bag = write_ros1(tmp_path / "healthy.bag", messages)   # any format replay reads
+    out = tmp_path / "arm.json"
+    result = subprocess.run([executable("calibrate"), str(bag), "-o", str(out), "--payload", str(PAYLOAD)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "upperArm_joint" in result.stdout and json.loads(out.read_text())["samples"] == len(y)
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    model = write_untrained_model(tmp_path / "m.pt")
+    refused = subprocess.run([executable("monitor"), "--ros-args", "-p", f"model_path:={model}", "-p",
+                              f"calibration:={bad}"], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "not a fault_monitor calibration" in refused.stderr
+    assert "Traceback" not in refused.stderr
+
+
+def test_calibrate_says_what_is_missing(tmp_path):
+    bag = write_ros1(tmp_path / "short.bag", [("/joint_states", joint_state(list(JOINT_NAMES), 10 ** 9 + k * 10 ** 6,
+                                                                          np.zeros(6), np.zeros(6), np.zeros(6)),
+                                               10 ** 9 + k * 10 ** 6) for k in range(50)])
+    result = subprocess.run([executable("calibrate"), str(bag), "-o", str(tmp_path / "x.json")],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "no stretch of 1000 consecutive" in result.stderr
