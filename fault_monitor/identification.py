@@ -113,7 +113,7 @@ def _prior_scale(robot: RobotModel, config: IdentificationConfig) -> np.ndarray:
 
 def _filtered_regressors(robot: RobotModel, y: np.ndarray, yd: np.ndarray, config: IdentificationConfig
                          ) -> np.ndarray:
-    """(T, J, P) regressor of every sample, low-passed along time like the model residual."""
+    """(T / decimate, J, P) regressor of every sample, low-passed (_smooth) like the torques."""
     model, data = robot.model, robot.model.createData()
     n, j = y.shape
     acc = np.vstack([np.zeros((1, j)), np.diff(yd, axis=0) / SAMPLE_PERIOD_S])
@@ -122,12 +122,18 @@ def _filtered_regressors(robot: RobotModel, y: np.ndarray, yd: np.ndarray, confi
         rows[k, :, : BODY_PARAMETERS * j] = pin.computeJointTorqueRegressor(model, data, y[k], yd[k], acc[k])
     rows[:, np.arange(j), BODY_PARAMETERS * j + np.arange(j)] = yd
     rows[:, np.arange(j), BODY_PARAMETERS * j + j + np.arange(j)] = acc
-    return _low_pass(rows.reshape(n, -1), config.bandwidth).reshape(rows.shape)
+    return _smooth(rows.reshape(n, -1), config).reshape(-1, *rows.shape[1:])
 
 
-def _low_pass(x: np.ndarray, bandwidth: float) -> np.ndarray:
-    alpha = 1.0 - math.exp(-bandwidth * SAMPLE_PERIOD_S)
-    return lfilter([alpha], [1.0, alpha - 1.0], x, axis=0)
+def _smooth(x: np.ndarray, config: IdentificationConfig) -> np.ndarray:
+    """Both sides of the fit alike: a boxcar over `decimate` samples, every `decimate`-th kept, then
+    the residual's first-order low-pass at that rate (five times cheaper than at 1 kHz)."""
+    k = config.decimate
+    x = x[WARM_UP_SAMPLES: WARM_UP_SAMPLES + (len(x) - WARM_UP_SAMPLES) // k * k]
+    boxed = x.reshape(-1, k, x.shape[1]).mean(axis=1)
+    alpha = 1.0 - math.exp(-config.bandwidth * SAMPLE_PERIOD_S * k)
+    out = lfilter([alpha], [1.0, alpha - 1.0], boxed, axis=0)
+    return out[WARM_UP_SAMPLES // k:]     # the filter's own start-up
 
 
 def identify(robot: RobotModel, segments: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -139,8 +145,8 @@ def identify(robot: RobotModel, segments: list[tuple[np.ndarray, np.ndarray, np.
         y, yd, tau = (np.asarray(a, dtype=np.float64) for a in (y, yd, tau))
         if y.shape[0] < 10 * WARM_UP_SAMPLES:
             continue
-        phis.append(_filtered_regressors(robot, y, yd, config)[WARM_UP_SAMPLES::config.decimate])
-        targets.append(_low_pass(tau, config.bandwidth)[WARM_UP_SAMPLES::config.decimate])
+        phis.append(_filtered_regressors(robot, y, yd, config))
+        targets.append(_smooth(tau, config))
     if not phis:
         raise RobotModelError(f"identification needs a stretch of at least {10 * WARM_UP_SAMPLES} samples")
     phi, target = np.concatenate(phis), np.concatenate(targets)
