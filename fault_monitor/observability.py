@@ -164,3 +164,24 @@ def canonical_labels(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
             cache[key] = canonical(LABELS[lab], row).index
         out[i] = cache[key]
     return out
+
+
+def offset_signatures(robot, poses: int = 2000, seed: int = 0) -> np.ndarray:
+    """(poses, J): for each sampled pose, the largest change of any joint's static torque that the
+    smallest sensor offset (1 degree) of joint j causes, |dg/dq_j| offset_min, in N m.
+
+    Poses are uniform within +-0.8 rad of the home pose (the working range of the trajectories);
+    the payload is the robot model's. A column of zeros is a joint whose angle never enters the
+    dynamics: no residual can see a constant offset there."""
+    import pinocchio as pin
+
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(seed)
+    home = np.array([0.0, -0.26179, 1.74532, 0.436, 1.57, 0.0])[: model.nq]
+    zero = np.zeros(model.nv)
+    out = np.empty((poses, model.nv))
+    for k in range(poses):
+        q = home + rng.uniform(-0.8, 0.8, model.nq)
+        pin.computeRNEADerivatives(model, data, q, zero, zero)
+        out[k] = np.abs(data.dtau_dq).max(axis=0) * math.radians(1.0)
+    return out

@@ -12,7 +12,9 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from fault_monitor.observability import HIDDEN_MODES
+import numpy as np
+
+from fault_monitor.observability import HIDDEN_MODES, offset_signatures
 from fault_monitor.pipeline import STREAMS, MonitorPipeline
 from fault_monitor.robot_model import RobotModel
 from fault_monitor.ros.stamps import level_byte, to_time
@@ -25,6 +27,14 @@ TWINS = {"sensor_offset_after_onset": "F2 reads as F10 and F8 as F6 once the ons
          "actuator_gain": "F4 reads as F10 (no torque demanded)",
          "actuator_gain_vs_offset": "F4 reads as F6 (constant torque)",
          "actuator": "no actuator diagnosis (no /joint_commands)"}
+
+
+def static_offset_table(robot: RobotModel) -> dict[str, str]:
+    """Per joint, from the model over sampled poses: the torque change a 1 degree sensor offset causes."""
+    signature = offset_signatures(robot, poses=500)
+    return {f"offset_1deg_torque_{joint}": f"median {np.median(signature[:, j]):.4f} N m, max {signature[:, j].max():.4f}"
+            + (" (never visible: the dynamics ignore this angle)" if signature[:, j].max() < 1e-4 else "")
+            for j, joint in enumerate(robot.joints)}
 
 
 def _status(level: Level, name: str, message: str, hardware_id: str, values: dict) -> DiagnosticStatus:
@@ -40,6 +50,7 @@ class DiagnosticsTask:
         self.pipeline = pipeline
         self.robot = robot
         self.robot_problem = ""
+        self.static_offsets = static_offset_table(robot) if robot is not None else {}
         self.latest: dict[str, JointVerdict] = {}
         self.label_latency_ms: deque[float] = deque(maxlen=2000)
         self.labels_published = 0
@@ -58,7 +69,7 @@ class DiagnosticsTask:
         c = self.pipeline.streams[stream].counters
         rate = (c.messages - self._last_counts[stream]) / elapsed_s if elapsed_s > 0 else 0.0
         self._last_counts[stream] = c.messages
-        problems = sum(c.rejected.values()) + c.gaps + c.out_of_order + c.restarts + c.jumps_forward
+        problems = sum(c.rejected.values()) + c.gaps + c.out_of_order + c.restarts + c.jumps_forward + c.stalls
         new_problems = problems - self._last_problems[stream]
         self._last_problems[stream] = problems
         if c.messages == 0 or rate == 0.0:
@@ -113,6 +124,7 @@ class DiagnosticsTask:
                 continue
             said = [TWINS[m] for m, h in zip(HIDDEN_MODES, hidden) if h and m in TWINS]
             values[joint] = "; ".join(said) if said else "every fault class distinguishable"
+        values |= self.static_offsets
         robot = self.robot
         values["robot_model"] = robot.source if robot else "none (Eq. 12 input)"
         if robot is not None:
