@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from fault_monitor import processes
 from fault_monitor.resources import share_path
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
 from fault_monitor.scoring import Scorer
@@ -89,87 +90,110 @@ def _bin(name: str) -> str:
     return str(candidate) if candidate.exists() else name
 
 
+class DemoRun:
+    """The two processes and the view's ROS node of one demo run."""
+
+    def __init__(self, duration: float, schedule: Path, model: str | None, log_dir: Path) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.experimental import EventsExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from sim_joint.robot import JOINT_NAMES
+
+        self.owns_domain = "ROS_DOMAIN_ID" not in os.environ
+        self.domain = claim_domain_id() if self.owns_domain else int(os.environ["ROS_DOMAIN_ID"])
+        self.env = localhost_env(self.domain)
+        self.log_dir = log_dir
+        self.args = {"monitor": [_bin("monitor"), "--ros-args"] + (["-p", f"model_path:={model}"] if model else []),
+                     "sim_joint": [_bin("sim_joint"), "--ros-args", "-p", f"schedule:={schedule}", "-p",
+                                   f"duration:={duration + 1.0}"]}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.scorer = Scorer()
+        self.view = DemoView(list(JOINT_NAMES), self.scorer)
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, domain_id=self.domain,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("demo_view", context=self.context)
+        self.node.create_subscription(DiagnosticArray, "fault_label", self.view.on_label, QoSProfile(depth=100))
+        self.node.create_subscription(DiagnosticArray, "fault_truth", self.view.on_truth, QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def start(self) -> None:
+        for name in ("monitor", "sim_joint"):
+            self.procs[name] = processes.start(self.args[name], self.env, self.log_dir / f"{name}.log")
+
+    def failed(self) -> str | None:
+        """Why a process ended early (the simulator ending with 0 at its duration is the normal end)."""
+        for name, proc in self.procs.items():
+            if proc.poll() is not None and not (name == "sim_joint" and proc.returncode == 0):
+                return f"{name} exited with code {proc.returncode}:\n{processes.log_tail(proc)}"
+        return None
+
+    def finished(self) -> bool:
+        return self.procs["sim_joint"].poll() is not None
+
+    def close(self) -> None:
+        import rclpy
+
+        for name in ("sim_joint", "monitor"):
+            if name in self.procs:
+                processes.stop(self.procs[name])
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        if self.owns_domain:
+            release_domain_id(self.domain)
+
+
 def run_demo(duration: float, schedule: Path, model: str | None, log_dir: Path) -> int:
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    from sim_joint.robot import JOINT_NAMES
-
-    owns_domain = "ROS_DOMAIN_ID" not in os.environ
-    domain = claim_domain_id() if owns_domain else int(os.environ["ROS_DOMAIN_ID"])
-    env = localhost_env(domain)
-    monitor_args = [_bin("monitor"), "--ros-args"] + (["-p", f"model_path:={model}"] if model else [])
-    sim_args = [_bin("sim_joint"), "--ros-args", "-p", f"schedule:={schedule}", "-p", f"duration:={duration + 1.0}"]
-    logs = {name: open(log_dir / f"{name}.log", "wb") for name in ("monitor", "sim_joint")}
-    procs: dict[str, subprocess.Popen] = {}
-    scorer = Scorer()
-    view = DemoView(list(JOINT_NAMES), scorer)
     interrupted = False
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("demo_view", context=context)
-    node.create_subscription(DiagnosticArray, "fault_label", view.on_label, QoSProfile(depth=100))
-    node.create_subscription(DiagnosticArray, "fault_truth", view.on_truth, QoSProfile(
-        depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    executor = EventsExecutor(context=context)
-    executor.add_node(node)
-    previous = signal.getsignal(signal.SIGINT)
 
     def on_sigint(signum, frame):
         nonlocal interrupted
         interrupted = True
 
-    signal.signal(signal.SIGINT, on_sigint)
-    tty = sys.stdout.isatty()
+    run = DemoRun(duration, schedule, model, log_dir)
+    previous = signal.signal(signal.SIGINT, on_sigint)
     code = 0
     try:
-        procs["monitor"] = subprocess.Popen(monitor_args, env=env, stdout=logs["monitor"], stderr=subprocess.STDOUT)
-        procs["sim_joint"] = subprocess.Popen(sim_args, env=env, stdout=logs["sim_joint"], stderr=subprocess.STDOUT)
-        print(f"demo: sim_joint + monitor in ROS domain {domain} for {duration:.0f} s "
+        run.start()
+        print(f"demo: sim_joint + monitor in ROS domain {run.domain} for {duration:.0f} s "
               f"(schedule {schedule}; logs in {log_dir})", flush=True)
-        next_print = time.monotonic()
-        last_plain = 0.0
-        while not interrupted:
-            executor.spin_once(timeout_sec=0.05)
-            for name, proc in procs.items():
-                if proc.poll() is not None and not (name == "sim_joint" and proc.returncode == 0):
-                    logs[name].flush()
-                    tail = (log_dir / f"{name}.log").read_text(errors="replace")[-2000:]
-                    print(f"\ndemo: {name} exited with code {proc.returncode}:\n{tail}", file=sys.stderr)
-                    code = 1
-            if code or procs["sim_joint"].poll() is not None:
-                break
-            now = time.monotonic()
-            if now >= next_print:
-                next_print = now + REFRESH_S
-                if tty:
-                    sys.stdout.write("\x1b[H\x1b[J" + view.table() + "\n")
-                    sys.stdout.flush()
-                elif now - last_plain >= 10.0:
-                    last_plain = now
-                    print(view.table() + "\n", flush=True)
+        code = _show_until_done(run, lambda: interrupted)
     finally:
-        for name in ("sim_joint", "monitor"):
-            proc = procs.get(name)
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in procs.values():
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        run.close()
         signal.signal(signal.SIGINT, previous)
-        if owns_domain:
-            release_domain_id(domain)
-    print(view.table())
+    print(run.view.table())
     print("\nsummary" + (" (interrupted)" if interrupted else "") + ":")
-    print(scorer.report().text())
+    print(run.scorer.report().text())
     return code
+
+
+def _show_until_done(run: DemoRun, interrupted) -> int:
+    """Spin the view and refresh the table until the simulation ends, a process fails or Ctrl-C."""
+    tty = sys.stdout.isatty()
+    next_print, last_plain = time.monotonic(), 0.0
+    while not interrupted():
+        run.executor.spin_once(timeout_sec=0.05)
+        failure = run.failed()
+        if failure:
+            print(f"\ndemo: {failure}", file=sys.stderr)
+            return 1
+        if run.finished():
+            return 0
+        now = time.monotonic()
+        if now >= next_print:
+            next_print = now + REFRESH_S
+            if tty:
+                sys.stdout.write("\x1b[H\x1b[J" + run.view.table() + "\n")
+                sys.stdout.flush()
+            elif now - last_plain >= 10.0:
+                last_plain = now
+                print(run.view.table() + "\n", flush=True)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_LOG_DIR", str(REPO / ".ros_log"))
 
+from fault_monitor import processes as child_processes  # noqa: E402
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
 
 
@@ -64,22 +64,13 @@ class Processes:
 
     def start(self, args: list[str], env: dict[str, str], name: str | None = None) -> subprocess.Popen:
         log = self.tmp_path / f"{name or Path(args[0]).name}.{len(self.procs)}.log"
-        handle = open(log, "wb")
-        proc = subprocess.Popen(args, env=env, stdout=handle, stderr=subprocess.STDOUT, cwd=REPO)
-        proc.log_path = log  # type: ignore[attr-defined]
+        proc = child_processes.start(args, env, log, cwd=REPO)
         self.procs.append((proc, log))
         return proc
 
     @staticmethod
     def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        return proc.returncode
+        return child_processes.stop(proc, timeout)
 
     @staticmethod
     def output(proc: subprocess.Popen) -> str:
