@@ -26,8 +26,9 @@ from common import REPO, print_table, write_results
 
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.dataset import Dataset
-from fault_monitor.fusion import Fusion
 from fault_monitor.labels import NUM_CLASSES
+from fault_monitor.model_input import spec_from_metadata
+from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.training import TrainConfig, fit, normalisation, predict_logits
 from fault_monitor.windows import build_windows
 
@@ -46,8 +47,12 @@ def main() -> int:
     config = replace(config, epochs=args.epochs, patience=args.epochs + 1, progress=False)
 
     started = time.perf_counter()
-    windows = build_windows(Dataset(args.data), shipped["window"], shipped["hop_train"],
-                            Fusion.from_dict(shipped["fusion"]), split_seed=config.seed, context=shipped["context"])
+    spec = spec_from_metadata(shipped)
+    observability = ObservabilityConfig.from_dict(shipped["observability"]) if shipped.get("observability") \
+        else ObservabilityConfig()
+    windows = build_windows(Dataset(args.data), shipped["window"], shipped["hop_train"], spec, split_seed=config.seed,
+                            command_dropout=shipped["dataset"].get("command_dropout", 0.0),
+                            observability=observability)
     train, val, test = windows.of_split("train"), windows.of_split("val"), windows.of_split("test")
     build_s = time.perf_counter() - started
 
@@ -68,7 +73,8 @@ def main() -> int:
 
     projected = build_s + stats_s + trained["epochs_run"] * epoch_s + score_s
     rows = [
-        {"figure": "build windows (train/val/test)", "value": f"{build_s:.0f}", "unit": "s"},
+        {"figure": "build windows (residual front end over every episode, train/val/test)", "value": f"{build_s:.0f}",
+         "unit": "s"},
         {"figure": "normalisation statistics", "value": f"{stats_s:.1f}", "unit": "s"},
         {"figure": f"one epoch ({config.max_per_class} per class, {config.threads} threads; mean of {args.epochs})",
          "value": f"{epoch_s:.0f}", "unit": "s"},

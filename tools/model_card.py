@@ -9,13 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from fault_monitor.metrics import confusion_table, per_class_table  # noqa: E402
+from fault_monitor.metrics import confusion_table, per_class_table, script_lines
+from fault_monitor.resources import SOURCE_ROOT as REPO
 
 
 def card(meta: dict, evaluation: dict | None, extra: str) -> str:
@@ -25,8 +22,8 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         "# Model card: models/dcnn.pt",
         "",
         f"`{meta['model_id']}` — the seed paper's DCNN (six Conv1d/BN/ReLU/MaxPool blocks, dropout 0.5, FC 100, "
-        f"10 outputs), N1 = {meta['window']} samples (1 kHz), input `{meta['fusion']['mode']}`"
-        f"{' with the context of every joint' if meta.get('context') else ''} ({meta['channels']} channels), "
+        f"10 outputs), N1 = {meta['window']} samples (1 kHz), input `{meta['input']['kind']}`"
+        f"{' with the context of every joint' if meta['input'].get('context') else ''} ({meta['channels']} channels), "
         f"{Path(REPO / 'models/dcnn.pt').stat().st_size / 1e6:.2f} MB. Code version {meta['code_version']}.",
         "",
         "## Reproduce",
@@ -37,7 +34,13 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         "",
         f"- Protocol `{meta['protocol']}`: {d['episodes']} simulated episodes (dataset seed {d['seed']}, "
         f"code {d['code_version']}), randomised trajectories, payload 0-3 kg, noise x0.5-2, severities, onset "
-        "times and faulted joint (sim_joint/protocols.py).",
+        "times and faulted joint, plant-versus-model mismatch uniform in 0-10 % per episode, each episode's "
+        "plant identified from its own healthy commissioning run (sim_joint/protocols.py, calibration_run.py).",
+        f"- Windows without /joint_commands: {d.get('command_dropout', 0):.0%} of the training windows "
+        "(the sensor-side diagnosis).",
+        "- Labels: where the physics hides a fault (observability.py), the window is trained on its "
+        "invisible twin (a sensor offset on shoulder_joint after its onset is F10); residual noise and the "
+        "observability floors are calibrated on healthy training episodes and stored in dcnn.json.",
         f"- Split {d['split']}: windows train {d['windows']['train']}, validation {d['windows']['val']}, "
         f"test {d['windows']['test']}; training windows every {meta['hop_train']} samples; a window straddling "
         f"a label change counts only if the new label covers >= {d['min_label_fraction']:.0%} of it.",
@@ -54,6 +57,8 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         "",
         confusion_table(meta["metrics"]["test"]),
         "",
+        *script_lines(meta["metrics"]["test"], meta["metrics"]["test"].get("observability")),
+        "",
     ]
     if evaluation:
         ds = evaluation["dataset"]
@@ -61,6 +66,7 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
                   f"episodes, all windows)", "",
                   f"    evaluate --data <that dataset> --split {ds['split']} --hop {ds['hop']}", "",
                   per_class_table(evaluation), "", confusion_table(evaluation), "",
+                  *script_lines(evaluation, evaluation.get("observability")), "",
                   "Fault recall by joint: " + ", ".join(f"{j} {100 * v:.1f} %" for j, v in
                                                         evaluation["fault_recall_by_joint"].items()), ""]
     lines += [extra.strip(), ""]
