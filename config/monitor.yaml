@@ -24,6 +24,8 @@ monitor:
     robot_description: ""
     # std_msgs/String topic with the URDF (transient local, robot_state_publisher's convention); used when robot_description is empty (read-only)
     robot_description_topic: "robot_description"
+    # the arm's identified dynamics (`calibrate` on a healthy bag, JSON); empty: the URDF's inertias with friction and armature below (read-only)
+    calibration: ""
     # payload at the flange as configured on the controller, 0..rated_payload_kg (read-only)
     payload_kg: 0.0
     # the arm's rated payload (a larger payload_kg is refused) (read-only)
