@@ -9,8 +9,10 @@ controller and the monitor on the nominal model with the payload estimate):
    --mismatch-fixed m`) scored window by window as `evaluate` does: balanced, observable
    balanced, set accuracy and mean set size, per-class recall;
 2. `healthy_minutes` of a healthy arm at that mismatch (random trajectories, payloads and
-   noise; 1 min episodes) replayed through MonitorPipeline as the monitor runs: label
-   changes to a fault are false alarms, reported per joint-hour and per joint.
+   noise; 1 min episodes, each arm identified first from its own healthy commissioning run,
+   sim_joint/calibration_run.py, as a user runs `calibrate`) replayed through MonitorPipeline
+   as the monitor runs: label changes to a fault are false alarms, per joint-hour and per
+   joint; and the same minutes with the nominal URDF (no calibration), for comparison.
 Writes results/bench_mismatch.csv/.json and prints the tolerance: the largest level with
 no healthy false alarm.
 """
@@ -32,11 +34,14 @@ from fault_monitor.model_io import load_model
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import feed_arrays
 from fault_monitor.robot_model import RobotParameters, build_robot_model
+from fault_monitor.identification import calibrated
+from sim_joint.calibration_run import calibrate_episode
+from sim_joint.faults import HEALTHY_JOINT
 from sim_joint.generate_dataset import generate
-from sim_joint.mismatch import ModelMismatch
-from sim_joint.protocols import random_trajectory
+from sim_joint.integrator import DEFAULT_INTEGRATOR
+from sim_joint.protocols import EpisodeSpec, random_trajectory
 from sim_joint.robot import JOINT_NAMES
-from sim_joint.simulator import ArmSimulator, NoiseConfig, SimConfig
+from sim_joint.simulator import ArmSimulator
 
 MS = 1_000_000
 EPISODE_S = 60.0
@@ -56,17 +61,26 @@ def window_scores(model, level: float, episodes: int, seed: int, root: Path) -> 
                            for c, m in summary["per_class"].items()}}
 
 
-def healthy_alarms(model, level: float, minutes: float, seed: int) -> dict:
+def healthy_spec(rng: np.random.Generator, level: float, episode: int) -> EpisodeSpec:
+    """A healthy minute on a plant `level` away from the model (its own mismatch seed)."""
+    return EpisodeSpec(episode_id=episode, protocol="generalization", seed=int(rng.integers(1 << 31)),
+                       duration_s=EPISODE_S, trajectory=random_trajectory(rng), payload_kg=float(rng.uniform(0, 3)),
+                       noise_scale=float(rng.uniform(0.5, 2.0)), label="F10", fault_joint=-1, fault=HEALTHY_JOINT,
+                       onset_s=0.0, window_joints=tuple(range(6)), split="test", mismatch=level)
+
+
+def healthy_alarms(model, level: float, minutes: float, seed: int, calibrate: bool = True) -> dict:
+    """Label changes to a fault on healthy arms; each arm identified from its own commissioning
+    run first (as dataset episodes are), unless `calibrate` is False (the nominal URDF)."""
     rng = np.random.default_rng(seed)
     alarms_by_joint = dict.fromkeys(JOINT_NAMES, 0)
     seconds = 0.0
     for e in range(max(1, int(round(minutes * 60 / EPISODE_S)))):
-        payload = float(rng.uniform(0.0, 3.0))
-        config = SimConfig(trajectory=random_trajectory(rng), payload_kg=payload,
-                           noise=NoiseConfig(scale=float(rng.uniform(0.5, 2.0))), seed=int(rng.integers(1 << 31)),
-                           mismatch=ModelMismatch(level, seed=int(rng.integers(1 << 31))))
-        streams = ArmSimulator(config).run(int(EPISODE_S * 1000))
-        robot = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=payload))
+        spec = healthy_spec(rng, level, e)
+        streams = ArmSimulator(spec.sim_config()).run(spec.num_samples)
+        robot = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=spec.payload_kg))
+        if calibrate:
+            robot = calibrated(robot, calibrate_episode(spec, DEFAULT_INTEGRATOR))
         pipeline = MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES), robot, clock_ns=lambda: 0)
         stamps = (10_000 + e * 100_000 + np.arange(int(EPISODE_S * 1000))) * MS
         out = feed_arrays(pipeline, stamps, JOINT_NAMES, {k: streams[k] for k in KEYS})
@@ -97,8 +111,10 @@ def main() -> None:
         for i, level in enumerate(args.levels):
             scores = window_scores(model, level, args.episodes, 3100 + i, Path(tmp))
             alarms = healthy_alarms(model, level, args.healthy_minutes, 4100 + i)
+            uncalibrated = healthy_alarms(model, level, args.healthy_minutes, 4100 + i, calibrate=False)
             rows.append({"mismatch_pct": round(100 * level, 1), **{k: v for k, v in scores.items() if k != "recall_pct"},
                          **{k: v for k, v in alarms.items() if k != "false_alarms_by_joint"},
+                         "uncalibrated_false_alarms_per_joint_hour": uncalibrated["false_alarms_per_joint_hour"],
                          **{f"recall_{c}": scores["recall_pct"][c] for c in CODES},
                          **{f"alarms_{j}": n for j, n in alarms["false_alarms_by_joint"].items()}})
             print_table([{k: rows[-1][k] for k in list(rows[-1])[:9]}])
