@@ -1,4 +1,4 @@
-"""Training time of the shipped model (issue 3's target: <= 10 minutes on 2 CPU cores).
+"""Training time of the shipped model (target: <= 10 minutes on 2 CPU cores).
 
 Times, on data/generalization (make model generates it), the stages of `make model` with
 the shipped run's settings (models/dcnn.json `training`): building the windows, the

@@ -1,4 +1,4 @@
-"""The interface of every window classifier in the method comparison (issue 3).
+"""The interface of every window classifier in the method comparison.
 
 One small class per method, one file each (the layout of hfawaz/dl-4-tsc):
 
