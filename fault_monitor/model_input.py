@@ -138,9 +138,12 @@ class InputSpec:
         at = len(names)
         if self.context:
             order = (target[:, None] + np.arange(joints)[None, :]) % joints
-            rotated = np.take_along_axis(signals, order[:, :, None, None], axis=1)  # (B, J, C, T)
-            for name in CONTEXT_SIGNALS:
-                out[:, at: at + joints] = rotated[:, :, RESIDUAL_SIGNALS.index(name)]
+            context = np.array([RESIDUAL_SIGNALS.index(name) for name in CONTEXT_SIGNALS])
+            # Plain indexing gathers whole rows of T samples; take_along_axis builds an index per
+            # sample and cost the live monitor 2 ms a hop.
+            rotated = signals[np.arange(batch)[:, None, None], order[:, :, None], context[None, None, :]]   # B, J, K, T
+            for k in range(len(CONTEXT_SIGNALS)):
+                out[:, at: at + joints] = rotated[:, :, k]
                 at += joints
         fit = actuator_fit(own[:, RESIDUAL_SIGNALS.index("r_a")], own[:, RESIDUAL_SIGNALS.index("tau_cmd")])
         out[:, at: at + len(WINDOW_FEATURES)] = np.where(present[:, None], fit, 0.0)[:, :, None]
@@ -176,7 +179,7 @@ def _context_layout(signals: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Eq. 12 kinds: every joint's channels, rotated so the target comes first, plus a one-hot."""
     batch, joints, channels, length = signals.shape
     order = (target[:, None] + np.arange(joints)[None, :]) % joints
-    rotated = np.take_along_axis(signals, order[:, :, None, None], axis=1)
+    rotated = signals[np.arange(batch)[:, None], order]   # (B, J, C, T): whole rows, not an index per sample
     out = np.zeros((batch, joints * channels + joints, length), dtype=np.float32)
     out[:, : joints * channels] = rotated.reshape(batch, joints * channels, length)
     out[np.arange(batch), joints * channels + target] = 1.0

@@ -19,7 +19,9 @@ class PipelineConfig:
     reference_timeout_s: float = 0.5     # commands this far behind the states (sensor time): sensor-side only
     jump_tolerance_s: float = 1.0        # stamps jumping further (either way) start a new time base
     slack: int = 4096                    # samples kept beyond N1 (late, out-of-order samples; blocks)
-    queue_limit: int = 25                # messages queued per stream before they are written
+    # messages queued per stream before they are written; hop boundaries flush first. A write's cost
+    # is mostly fixed: at 25 every 50 ms hop took five writes, at 100 three.
+    queue_limit: int = 100
     threads: int = 1                     # inference threads: 1 online (beside the robot), more for replay
 
     def __post_init__(self) -> None:

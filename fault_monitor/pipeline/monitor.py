@@ -71,6 +71,7 @@ class MonitorPipeline:
         self.tracker = Tracker(len(self.joints), config.debounce, config.confidence_threshold)
         self._queued: dict[str, tuple[list[bytes], list[int]]] = {s: ([], []) for s in STREAMS}
         self.next_boundary = -1
+        self._last_stale_ns = -1          # wall clock of the last STALE verdicts of the current silence
         self.events_seen: Counter = Counter()
         self.hops_published = 0
 
@@ -94,14 +95,25 @@ class MonitorPipeline:
         return PipelineOutput()
 
     def tick(self, now_ns: int) -> PipelineOutput:
-        """Timer: write what is queued; STALE verdicts when /joint_states stopped."""
-        out = self.flush()
-        last = self.streams["joint_states"].counters.last_arrival_ns
-        if not last or now_ns - last >= self.config.stale_timeout_s * 1e9:
+        """Timer (any period): STALE verdicts, at most one per hop, once /joint_states has been silent for
+        stale_timeout. It writes the queue only when a stream left it waiting for a hop or more, or before
+        saying STALE: while messages flow, the hop boundaries write them, and a write costs the same for
+        one message as for fifty."""
+        hop_ns = self.config.hop * SAMPLE_PERIOD_NS
+        waiting = any(arrivals and now_ns - arrivals[0] >= hop_ns for _, arrivals in self._queued.values())
+        out = self.flush() if waiting or self._silent(now_ns) else PipelineOutput()
+        if not self._silent(now_ns):
+            self._last_stale_ns = -1
+        elif self._last_stale_ns < 0 or now_ns - self._last_stale_ns >= hop_ns:
+            self._last_stale_ns = now_ns
             stamp = max(self.streams["joint_states"].newest, 0) * SAMPLE_PERIOD_NS
             decisions = [self.tracker.not_classified(j, State.STALE) for j in range(len(self.joints))]
             out.hops.append((stamp, self._verdicts(decisions, stamp, None)))
         return out
+
+    def _silent(self, now_ns: int) -> bool:
+        last = self.streams["joint_states"].counters.last_arrival_ns
+        return not last or now_ns - last >= self.config.stale_timeout_s * 1e9
 
     def flush(self) -> PipelineOutput:
         """Write every queued message, then classify every hop both streams have passed."""
@@ -122,11 +134,12 @@ class MonitorPipeline:
     # -- stages -----------------------------------------------------------------------
     def _write(self, stream: str, datas: list[bytes], arrivals: list[int]) -> list[StreamEvent]:
         buffer = self.streams[stream]
+        arrival = np.asarray(arrivals, dtype=np.int64)
+        self._count_stalls(buffer.counters, arrival)
         rejected: Counter = Counter()
         rows = decode_joint_states(stream, datas, rejected)
         buffer.counters.messages += sum(rejected.values())
         buffer.counters.rejected.update(rejected)
-        arrival = np.asarray(arrivals, dtype=np.int64)
         events = []
         for run in rows:
             events += buffer.write(run, arrival[run.order])
@@ -140,6 +153,16 @@ class MonitorPipeline:
             first = self.streams["joint_states"].oldest()
             self.next_boundary = (first // self.config.hop + 1) * self.config.hop
         return events
+
+    def _count_stalls(self, counters, arrival: np.ndarray) -> None:
+        """Silences of stale_timeout or longer before or between these messages: the stream was away and came
+        back (a paused source whose stamps go on where they stopped leaves no other trace)."""
+        times = np.concatenate(([counters.last_arrival_ns], arrival)) if counters.last_arrival_ns else arrival
+        silences = np.diff(times) / 1e9
+        away = silences[silences >= self.config.stale_timeout_s]
+        if away.size:
+            counters.stalls += int(away.size)
+            counters.longest_stall_s = max(counters.longest_stall_s, round(float(away.max()), 3))
 
     def _commands_follow(self) -> bool:
         """The command stream is alive and close enough behind the states to wait for it."""
@@ -156,6 +179,10 @@ class MonitorPipeline:
             frontier = min(frontier, self.streams["joint_commands"].newest)
         hop = self.config.hop
         if frontier < self.next_boundary:
+            # The boundary's states are complete, its commands still on their way: run the residual front
+            # end now, outside the label's latency.
+            if states.newest >= self.next_boundary and states.present(np.array([self.next_boundary])).all():
+                self.features.advance(states, self.next_boundary)
             return out
         # Never more hops than the buffers hold: a long silence or a jump is not walked hop by hop.
         first = max(self.next_boundary, frontier - self.capacity + 1)

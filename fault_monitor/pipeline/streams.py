@@ -45,6 +45,8 @@ class StreamCounters:
     without_effort: int = 0              # /joint_commands without commanded torque
     restarts: int = 0                    # new time base, backwards
     jumps_forward: int = 0               # new time base, forwards
+    stalls: int = 0                      # silences of stale_timeout or longer (wall clock), the stream resumed
+    longest_stall_s: float = 0.0
     rejected: Counter = field(default_factory=lambda: Counter(dict.fromkeys(REJECT_REASONS, 0)))
     first_arrival_ns: int = 0
     last_arrival_ns: int = 0
@@ -89,10 +91,12 @@ class StreamBuffer:
         c.messages += n
         if not n:
             return []
+        cols = self._columns_of(rows.names)
+        if not (cols >= 0).any():  # nothing monitored (a gripper on the same topic): neither data nor a sign of life
+            return []
         arrival = np.asarray(arrival_ns, dtype=np.int64)
         c.first_arrival_ns = c.first_arrival_ns or int(arrival[0])
         c.last_arrival_ns = max(c.last_arrival_ns, int(arrival[-1]))
-        cols = self._columns_of(rows.names)
         if rows.columns.get("velocity") is None and "velocity" in self.fields:
             c.without_velocity += n
         if self.name == "joint_commands" and rows.columns.get("effort") is None:
@@ -102,6 +106,12 @@ class StreamBuffer:
         stamps = rows.stamps_ns
         valid = stamps > 0
         c.rejected["zero_stamp"] += int((~valid).sum())
+        # A message with a non-finite monitored value is rejected whole, before its stamp is trusted: it
+        # neither moves the time base nor passes for a duplicate (a window needs every joint anyway).
+        finite = np.logical_and.reduce([np.isfinite(values[f][:, cols >= 0]).all(axis=1)
+                                        for f in VALUE_FIELDS[self.name]])
+        c.rejected["non_finite"] += int((valid & ~finite).sum())
+        valid &= finite
         index = (stamps + SAMPLE_PERIOD_NS // 2) // SAMPLE_PERIOD_NS
         return self._admit(index[valid], {f: v[valid] for f, v in values.items()}, arrival[valid], cols)
 
@@ -176,21 +186,19 @@ class StreamBuffer:
         if not keep.any():
             return
         index, slots, arrival, previous, seen = index[keep], slots[keep], arrival[keep], previous[keep], seen[keep]
-        kept = {f: v[keep][:, present] for f, v in values.items()}
-        finite = np.logical_and.reduce([np.isfinite(kept[f]) for f in VALUE_FIELDS[self.name]])   # (K, P)
-        c.rejected["non_finite"] += int((~finite.all(axis=1)).sum())
+        kept = {f: v[keep][:, present] for f, v in values.items()}   # finite: write() rejected the rest
         c.out_of_order += int((seen & (index < previous)).sum())
         jump = seen & (index > previous + 1)
         c.gaps += int(jump.sum())
         c.dropped_samples += int((index - previous - 1)[jump].sum())
         # Only this message's joints are touched: another message may carry the others.
         rows, columns = slots[:, None], present[None, :]
-        self.index[rows, columns] = np.where(finite, index[:, None], -1)
+        self.index[rows, columns] = index[:, None]
         for f in self.fields:
             self.values[f][rows, columns] = kept[f]
         self.arrival[slots] = np.maximum(self.arrival[slots], arrival)
         self.newest = max(self.newest, int(index.max()))
-        c.samples += int(finite.sum())
+        c.samples += index.size * present.size
 
     # -- reading ----------------------------------------------------------------------
     def present(self, index: np.ndarray) -> np.ndarray:
