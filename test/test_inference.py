@@ -291,6 +291,21 @@ def test_the_same_model_id_with_other_weights_gets_its_own_graph(tmp_path):
     assert len(list(tmp_path.glob("*.onnx"))) == 2
 
 
+def test_the_cache_keeps_the_most_recently_used_graphs_and_nothing_else_is_touched(tmp_path, monkeypatch):
+    import fault_monitor.inference.graph_cache as graph_cache
+    monkeypatch.setattr(graph_cache, "MAX_ENTRIES", 2)
+    bystander = tmp_path / "someone-elses.onnx"
+    bystander.write_bytes(b"not ours")
+    models = [trained_like_dcnn(seed=s) for s in (11, 12, 13)]
+    InferenceBackend.for_module(models[0], "m0", (6, WINDOW), cache_dir=tmp_path)
+    InferenceBackend.for_module(models[1], "m1", (6, WINDOW), cache_dir=tmp_path)
+    InferenceBackend.for_module(models[0], "m0", (6, WINDOW), cache_dir=tmp_path)   # m0 used again: m1 is oldest
+    InferenceBackend.for_module(models[2], "m2", (6, WINDOW), cache_dir=tmp_path)
+    kept = sorted(p.name.split("-")[0] for p in tmp_path.glob("m*.onnx"))
+    assert kept == ["m0", "m2"] and not list(tmp_path.glob("m1-*"))
+    assert bystander.read_bytes() == b"not ours"
+
+
 def test_an_unwritable_cache_directory_keeps_the_graph_in_memory(module, tmp_path, caplog):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")   # mkdir below it fails for root too, unlike a chmod

@@ -8,6 +8,8 @@ onnxruntime versions. Beside `<name>.onnx` lies `<name>.json` with that key and 
 SHA-256; both are written atomically (temporary file, then rename), the JSON last, so a
 reader sees a complete pair or none. A graph whose sidecar is missing, whose key differs or
 whose bytes do not hash to the recorded SHA-256 is reported with the reason and rebuilt.
+The directory keeps the MAX_ENTRIES most recently used graphs (each model, each retrained
+weight set, makes one); files not ours are never touched.
 Whether a graph's logits match torch's is checked by the caller (backend.py), on every load.
 """
 
@@ -30,6 +32,7 @@ CACHE_ENV = "FAULT_MONITOR_CACHE_DIR"
 OPSET = 17
 INPUT_NAME, OUTPUT_NAME = "input", "logits"
 FORMAT = "fault_monitor.onnx_graph/1"
+MAX_ENTRIES = 32   # graphs kept per directory; the least recently used go first (every model makes one)
 
 
 def default_cache_dir() -> Path:
@@ -118,6 +121,10 @@ class GraphCache:
         if actual != sidecar.get("graph_sha256"):
             recorded = str(sidecar.get("graph_sha256"))[:12]
             return None, f"{graph_path.name} is damaged (SHA-256 {actual[:12]}, recorded {recorded})"
+        try:
+            os.utime(graph_path)   # recently used: pruned last
+        except OSError:
+            pass
         return graph, ""
 
     def store(self, key: GraphKey, graph: bytes) -> tuple[Path | None, str]:
@@ -131,12 +138,31 @@ class GraphCache:
             _write_atomically(sidecar_path, (json.dumps(sidecar, indent=2) + "\n").encode())
         except OSError as exc:
             return None, f"{self.directory} is not writable ({exc.strerror or exc})"
+        self.prune(keep=graph_path)
         return graph_path, ""
+
+    def prune(self, keep: Path) -> None:
+        """Delete the least recently used graphs of ours (a sidecar in our format beside them) beyond
+        MAX_ENTRIES; other files in the directory are never touched."""
+        ours = []
+        for path in self.directory.glob("*.onnx"):
+            try:
+                if path != keep and json.loads(path.with_suffix(".json").read_text()).get("format") == FORMAT:
+                    ours.append((path.stat().st_mtime, path))
+            except (OSError, ValueError, AttributeError):
+                continue
+        for _, stale in sorted(ours, reverse=True)[max(0, MAX_ENTRIES - 1):]:
+            for path in (stale, stale.with_suffix(".json")):
+                try:
+                    path.unlink(missing_ok=True)
+                except OSError:
+                    pass
 
 
 def _write_atomically(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
+        os.fchmod(fd, 0o644)   # mkstemp's 0600 would hide the graph from a service sharing the directory
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)
