@@ -10,7 +10,7 @@ reader sees a complete pair or none. A graph whose sidecar is missing, whose key
 whose bytes do not hash to the recorded SHA-256 is reported with the reason and rebuilt.
 The directory keeps the MAX_ENTRIES most recently used graphs (each model, each retrained
 weight set, makes one); files not ours are never touched.
-Whether a graph's logits match torch's is checked by the caller (backend.py), on every load.
+Whether a graph's logits match torch's is checked by the caller (factory.py), on every load.
 """
 
 from __future__ import annotations
