@@ -1,4 +1,4 @@
-"""Dashboard load bench: does watching the robot slow the monitor down?
+"""Dashboard load bench: how much watching the robot slows the monitor down.
 
 sim_joint, monitor, dashboard_bridge and dashboard run as real processes. In alternating
 segments (without, with, without, with, ...) there are either no viewers, or 5 Foxglove
@@ -95,8 +95,10 @@ DASHBOARD_STATUSES = ("dashboard_bridge: clients", "dashboard: page")
 
 
 class LatencyListener:
-    """Collects the monitor's latency_ms per /fault_label message with its arrival time, and the
-    dashboards' latest own status from /diagnostics (drops, refusals)."""
+    """Collects the monitor's latency_ms per /fault_label message with its arrival time.
+
+    And the dashboards' latest own status from /diagnostics (drops, refusals).
+    """
 
     def __init__(self) -> None:
         import rclpy

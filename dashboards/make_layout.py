@@ -89,7 +89,7 @@ def status_path(topic: str, joint: str, key: str) -> str:
 
 
 def indicator(joint: str) -> dict:
-    """Current label of one joint, coloured: green healthy, red a fault, grey before any label."""
+    """Show the current label of one joint, coloured: green healthy, red a fault, grey before any label."""
     rules = [{"operator": "=", "rawValue": label.code, "color": FAULT if label.is_fault else OK,
               "label": f"{joint}: {label.text}"} for label in LABELS]
     return {"path": status_path("/fault_label", joint, "label"), "style": "background", "fallbackColor": STALE,
@@ -106,8 +106,9 @@ def series(path: str, label: str, colour: str) -> dict:
 
 def plot(title: str, paths: list[dict], y_min: float | None = None, y_max: float | None = None) -> dict:
     config = titled(title, {"paths": paths, "showLegend": True, "legendDisplay": "left",
-              "showPlotValuesInLegend": True, "showXAxisLabels": True, "showYAxisLabels": True, "isSynced": True,
-              "xAxisVal": "timestamp", "followingViewWidth": 30, "sidebarDimension": 190})
+                            "showPlotValuesInLegend": True, "showXAxisLabels": True, "showYAxisLabels": True,
+                            "isSynced": True, "xAxisVal": "timestamp", "followingViewWidth": 30,
+                            "sidebarDimension": 190})
     if y_min is not None:
         config["minYValue"] = y_min
     if y_max is not None:

@@ -1,5 +1,8 @@
-"""Raw HTTP and WebSocket bytes for the dashboards' tests: requests a browser, a rebinding page or a broken
-client would send, over real sockets to the real servers on 127.0.0.1."""
+"""Raw HTTP and WebSocket bytes for the dashboards' tests.
+
+The requests a browser, a rebinding page or a broken client would send, over real sockets
+to the real servers on 127.0.0.1.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ import struct
 
 def upgrade_request(port: int, path: str = "/", host: str | None = None, origin: str | None = None,
                     subprotocol: str | None = "foxglove.websocket.v1", extra: str = "") -> bytes:
-    """A WebSocket opening handshake as a browser sends it (Host defaults to 127.0.0.1:port)."""
+    """Return a WebSocket opening handshake as a browser sends it (Host defaults to 127.0.0.1:port)."""
     key = base64.b64encode(os.urandom(16)).decode()
     lines = [f"GET {path} HTTP/1.1", f"Host: {host if host is not None else f'127.0.0.1:{port}'}",
              "Upgrade: websocket", "Connection: Upgrade", f"Sec-WebSocket-Key: {key}", "Sec-WebSocket-Version: 13"]
@@ -43,7 +46,7 @@ def exchange(port: int, request: bytes, timeout: float = 10.0) -> bytes:
 
 
 def status_code(response: bytes) -> int:
-    """The status of an HTTP response ('HTTP/1.1 403 Forbidden' -> 403); 0 if there is none."""
+    """Return the status of an HTTP response ('HTTP/1.1 403 Forbidden' -> 403); 0 if there is none."""
     parts = response.split(b"\r\n", 1)[0].split(b" ")
     return int(parts[1]) if len(parts) > 1 and parts[1].isdigit() else 0
 
@@ -53,8 +56,10 @@ def body_of(response: bytes) -> str:
 
 
 def client_frame(opcode: int, payload: bytes, masked: bool = True, fin: bool = True, rsv1: bool = False) -> bytes:
-    """One WebSocket frame as a client writes it (RFC 6455 5.2); `masked=False` breaks the rule that
-    client frames are masked."""
+    """Return one WebSocket frame as a client writes it (RFC 6455 5.2).
+
+    `masked=False` breaks the rule that client frames are masked.
+    """
     first = (0x80 if fin else 0) | (0x40 if rsv1 else 0) | opcode
     length = len(payload)
     mask_bit = 0x80 if masked else 0

@@ -11,7 +11,7 @@ from std_msgs.msg import String
 
 from fault_monitor.dashboards.ros_topics import counters_status, resolve_type, subscription_qos
 from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, KNOWN_TYPES, NEVER_DECIMATED, Decimator, StreamPlan,
-                                             StreamPlanError, TopicSource, has_leading_header, header_stamp_ns)
+                                              StreamPlanError, TopicSource, has_leading_header, header_stamp_ns)
 from fault_monitor.ros.stamps import to_time
 from fault_monitor.ros.msg_types import message_definition
 

@@ -37,7 +37,7 @@ RETRY_AFTER_S = 5
 
 
 def string_list(what: str) -> Callable[[object], str | None]:
-    """Validator of a string-array parameter."""
+    """Check that a parameter is a list of strings (a ParamSpec validator)."""
     def check(value: object) -> str | None:
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             return f"must be a list of {what}, got {value!r}"
@@ -69,8 +69,10 @@ class Refusal:
 
 
 def host_name(authority: str) -> str | None:
-    """The host of a Host header or an origin's authority: lower-case, no port, '[::1]' with its brackets;
-    None if it is not host[:port]."""
+    """Return the host of a Host header or an origin's authority.
+
+    Lower-case, without the port, '[::1]' with its brackets; None if it is not host[:port].
+    """
     authority = authority.strip().lower()
     if authority.startswith("["):
         name, bracket, rest = authority.partition("]")
@@ -86,7 +88,7 @@ def host_name(authority: str) -> str | None:
 
 
 def normalize_origin(origin: str) -> str:
-    """An origin as compared: lower-case, without a trailing slash (but 'file://' stays whole)."""
+    """Return an origin as compared: lower-case, without a trailing slash (but 'file://' stays whole)."""
     value = origin.strip().lower()
     return value if value.endswith("://") else value.rstrip("/")
 
@@ -101,8 +103,11 @@ class AccessPolicy:
         self.max_connections = int(max_connections)
 
     def check(self, headers: Mapping[str, str], admitted: bool = True) -> Refusal | None:
-        """None if the request may go on. `headers` is case-insensitive (websockets' Headers or
-        RequestHead.headers); `admitted` is False when the connection came past the cap."""
+        """Return None if the request may go on, else why not.
+
+        `headers` is case-insensitive (websockets' Headers or RequestHead.headers); `admitted`
+        is False when the connection came past the cap.
+        """
         host = headers.get("Host")
         if host is None:
             return Refusal(http.HTTPStatus.BAD_REQUEST, "request", "request has no Host header (HTTP/1.1 requires one)")
@@ -160,7 +165,7 @@ class RequestHead:
         return cls(parts[0], parts[1], CaseInsensitive(headers))
 
     def offered_subprotocols(self) -> list[str]:
-        """The subprotocols a WebSocket upgrade offers (Sec-WebSocket-Protocol, every header line)."""
+        """Return the subprotocols a WebSocket upgrade offers (Sec-WebSocket-Protocol, every header line)."""
         value = self.headers.get("Sec-WebSocket-Protocol") or ""
         return [v.strip() for v in value.split(",") if v.strip()]
 
@@ -173,7 +178,7 @@ class CaseInsensitive(dict):
 
 
 def refusal_response(refusal: Refusal) -> bytes:
-    """The whole HTTP response that refuses a request (the connection is closed after it)."""
+    """Return the whole HTTP response that refuses a request (the connection is closed after it)."""
     body = (refusal.text + "\n").encode()
     lines = [f"HTTP/1.1 {refusal.status.value} {refusal.status.phrase}", "Content-Type: text/plain; charset=utf-8",
              f"Content-Length: {len(body)}", "Connection: close",

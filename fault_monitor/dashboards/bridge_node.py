@@ -23,7 +23,7 @@ from fault_monitor.dashboards.ros_topics import (RawReader, StreamNode, counters
                                                  resolve_type, subscription_qos)
 from fault_monitor.dashboards.event_loop import lower_priority
 from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
-                                             StreamPlanError, TopicSource, has_leading_header)
+                                              StreamPlanError, TopicSource, has_leading_header)
 from fault_monitor.ros.msg_types import MessageTypeError, message_class, message_definition
 from fault_monitor.ros.run import StartupError, run_node
 from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
@@ -32,8 +32,8 @@ from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_
 
 _topic_list = string_list("topic names")
 # Messages a topic's reader holds until the server's loop takes them (every 20 ms): a second of a
-# 1 kHz stream, as the loop runs niced and a busy machine can hold it off for a while (a bench
-# at load 9 saw 100 overflow).
+# 1 kHz stream, as the loop runs niced and a busy machine can hold it off for a while (with 100,
+# bench_dashboards at a load average of 9 counted reader_overflows).
 READER_DEPTH = 1000
 
 PARAMETERS = [

@@ -72,7 +72,8 @@ class Periodic:
 
     Ticks that the loop missed (a busy machine) are skipped, not made up in a burst. An
     exception in `fn` is counted (`errors`) and the ticks go on; `on_error` hears of each
-    distinct one once, so an error that repeats every tick cannot flood the log."""
+    distinct one once, so an error that repeats every tick cannot flood the log.
+    """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, period_s: float, fn: Callable[[], object],
                  on_error: Callable[[Exception], object]) -> None:
@@ -114,11 +115,12 @@ class Periodic:
 
 
 def lower_priority(niceness: int) -> int:
-    """Nice every thread of this process (DDS's, the loop's, foxglove-sdk's) to at least
-    `niceness`, so a viewer never takes CPU from the monitor on a busy machine.
+    """Nice every thread of this process (DDS's, the loop's, foxglove-sdk's) to at least `niceness`.
 
-    On Linux nice is per thread and only new threads inherit it, hence the walk over
-    /proc/self/task. Returns how many threads were changed (0 where /proc is missing)."""
+    Then a viewer never takes CPU from the monitor on a busy machine. On Linux nice is per
+    thread and only new threads inherit it, hence the walk over /proc/self/task. Returns how
+    many threads were changed (0 where /proc is missing).
+    """
     changed = 0
     try:
         threads = [int(t) for t in os.listdir("/proc/self/task")]

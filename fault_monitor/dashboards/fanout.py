@@ -33,8 +33,10 @@ def binary_frame_header(length: int) -> bytes:
 
 
 def message_data_frames(batch: Batch, subscription_of: dict[int, int]) -> tuple[list[bytes], list[int]]:
-    """The WebSocket frames of the batch's messages on channels in `subscription_of` (channel -> subscription
-    id), and the channel of each."""
+    """Return the WebSocket frames of the batch's messages on subscribed channels, and the channel of each.
+
+    `subscription_of` maps channel id -> the client's subscription id.
+    """
     frames, channels = [], []
     header, opcode = MESSAGE_DATA_HEADER.pack, ServerOpcode.MESSAGE_DATA
     for channel_id, receive_ns, payload in batch:

@@ -171,13 +171,13 @@ class ClientSession:
         return self._counted(Outcome().reject(StatusLevel.ERROR, text))
 
     def drop_channel(self, channel_id: int) -> None:
-        """The server stopped advertising a channel: forget subscriptions to it."""
+        """Forget subscriptions to a channel the server stopped advertising."""
         subscription_id = self._subscription_of.pop(channel_id, None)
         if subscription_id is not None:
             del self.subscriptions[subscription_id]
 
     def close(self) -> list[int]:
-        """The client left: the channels it followed."""
+        """End the session (the client left); returns the channels it followed."""
         channels = list(self._subscription_of)
         self.subscriptions.clear()
         self._subscription_of.clear()

@@ -176,7 +176,7 @@ class FoxgloveServer:
             self._runtime.call(self._runtime.loop.call_later, PUMP_PERIOD_S, self._pump_once)
 
     def demand(self) -> dict[str, int]:
-        """Subscribers per topic over both kinds of client."""
+        """Return the subscribers per topic over both kinds of client."""
         with self._lock:
             demand = dict(self._v1_demand)
         if self._sdk is not None:
@@ -312,7 +312,7 @@ class FoxgloveServer:
         return None
 
     def joined(self, client: V1Connection) -> list[fp.Channel]:
-        """A v1 client completed its handshake: count it; returns the channels to advertise to it."""
+        """Count a v1 client that completed its handshake; returns the channels to advertise to it."""
         self._clients.add(client)
         self.stats.clients += 1
         self.stats.clients_total += 1

@@ -65,8 +65,10 @@ async def serve_v1(hub: Hub, head: bytes, reader: asyncio.StreamReader, writer: 
 
 def open_connection(hub: Hub, head: bytes, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
                     peer: str) -> "V1Connection | None":
-    """Complete the opening handshake of `head` (the request, already read); None when refused (the
-    refusal is written and counted)."""
+    """Complete the opening handshake of `head` (the request, already read).
+
+    Returns None when the handshake is refused (the refusal is written and counted).
+    """
     protocol = ServerProtocol(subprotocols=[fp.SUBPROTOCOL_V1, fp.SUBPROTOCOL_SDK], max_size=MAX_CLIENT_MESSAGE)
     protocol.receive_data(head)
     requests = protocol.events_received()

@@ -59,7 +59,8 @@ class JointStatus:
         """From a diagnostic_msgs/DiagnosticStatus (fault_monitor.ros.fault_label contract).
 
         Confidence only where a window was classified: a not-yet-full or stale buffer
-        reports 0, which is no probability of anything."""
+        reports 0, which is no probability of anything.
+        """
         values = status_values(status)
         state = values.get("state", "")
         confidence = _number(values.get("confidence")) if state in CLASSIFIED_STATES else None
@@ -207,7 +208,7 @@ class FusedSampler:
         self.problem = why
 
     def drain(self) -> dict | None:
-        """The fused samples gathered since the last call, as a page message."""
+        """Return the fused samples gathered since the last call, as a page message."""
         rows, self._rows = self._rows, []
         if not rows:
             return None
@@ -244,7 +245,7 @@ class LiveStatus:
         self.label_messages = 0
 
     def on_fault_label(self, msg) -> None:
-        """A diagnostic_msgs/DiagnosticArray from /fault_label."""
+        """Take a diagnostic_msgs/DiagnosticArray from /fault_label."""
         statuses = [JointStatus.from_status(s) for s in msg.status]
         with self._lock:
             self.label_messages += 1
@@ -270,7 +271,7 @@ class LiveStatus:
 
     def hello(self) -> dict:
         with self._lock:
-            return {"type": "hello", "fusion": self.fusion_info, "labels": {l.code: l.name for l in LABELS},
+            return {"type": "hello", "fusion": self.fusion_info, "labels": {label.code: label.name for label in LABELS},
                     "status": self._status_message(),
                     "changes": [c.to_json() for c in self.board.changes],
                     "confidence": {joint: list(h) for joint, h in self._confidence.items()},
@@ -293,7 +294,7 @@ class LiveStatus:
         return out
 
     def snapshot(self) -> dict:
-        """Current statuses and the change log, for /state.json."""
+        """Return the current statuses and the change log, for /state.json."""
         with self._lock:
             return {"status": [s.to_json() for s in self.board.current.values()],
                     "changes": [c.to_json() for c in self.board.changes], "fusion": self.fusion_info,

@@ -18,11 +18,12 @@ DEFAULT_DEPTH = 100
 
 def subscription_qos(publishers: Iterable[object], depth: int = DEFAULT_DEPTH,
                      best_effort: bool = False) -> QoSProfile | None:
-    """QoS compatible with every publisher (rclpy TopicEndpointInfo); None if there is none.
+    """Return a QoS compatible with every publisher (rclpy TopicEndpointInfo); None if there is none.
 
     `best_effort` for 1 kHz telemetry: a reliable publisher serves a best-effort reader
     without acknowledgements, so a viewer adds less work to sim_joint or the robot driver
-    (a sample lost on the way to a plot does not matter; labels are never read this way)."""
+    (a sample lost on the way to a plot does not matter; labels are never read this way).
+    """
     profiles = [p.qos_profile for p in publishers]
     if not profiles:
         return None
@@ -46,7 +47,8 @@ class RawReader:
     """A raw subscription that no executor serves: `take_all` returns what arrived since the last call.
 
     Its queue is the subscription's KEEP_LAST depth: a reader that is not taken from in time
-    loses the oldest messages, never grows (counted in `full_takes`: takes that found it full)."""
+    loses the oldest messages, never grows (counted in `full_takes`: takes that found it full).
+    """
 
     def __init__(self, subscription) -> None:
         self.subscription = subscription
@@ -76,9 +78,11 @@ class RawReader:
 class StreamNode:
     """A second node, spun by no executor, for the subscriptions the servers read in batches.
 
-    An executor callback per message of a 1 kHz stream cost the dashboards as much again as
-    taking the same messages in batches from their event loop (measured: 12-14 % against 6 %
-    of a core for two 1 kHz topics). Its name is the parent's with `_streams` appended."""
+    An executor callback per message of a 1 kHz stream costs more CPU than receiving the message
+    does; taking the messages in batches from the servers' event loops halves what the
+    dashboards cost (bench/bench_dashboards.py: cpu_bridge_%, cpu_page_%). Its name is the
+    parent's with `_streams` appended.
+    """
 
     def __init__(self, parent) -> None:
         from rclpy.node import Node
@@ -99,13 +103,15 @@ class StreamNode:
 
 
 def _taken_not_called(_message: bytes) -> None:
-    """The callback rclpy requires; never called, as no executor spins the StreamNode."""
+    """Do nothing: rclpy requires a callback, which no executor calls (none spins the StreamNode)."""
 
 
 def counters_status(name: str, counters: dict[str, int | float | str], previous: dict[str, int | float | str],
                     warn_on: tuple[str, ...], message: str):
-    """diagnostic_updater-style status of a dashboard's counters: WARN while a `warn_on`
-    counter (problems, drops) grew since the last report, OK otherwise."""
+    """Return a diagnostic_updater-style status of a dashboard's counters.
+
+    WARN while a `warn_on` counter (problems, drops, refusals) grew since the last report, OK otherwise.
+    """
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
     from fault_monitor.ros.stamps import level_byte

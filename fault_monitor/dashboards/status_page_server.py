@@ -52,8 +52,10 @@ Take = Callable[[], list[tuple[bytes, int]]]   # ros_topics.RawReader.take_all
 
 
 class _GatedConnection(ServerConnection):
-    """A connection that takes its place at the cap when the TCP connection opens, and reports one that
-    ended before a complete request."""
+    """A connection that takes its place at the cap when the TCP connection opens.
+
+    One that ends before a complete request is counted as idle or invalid.
+    """
 
     def __init__(self, page: "StatusPageServer", *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)

@@ -104,11 +104,13 @@ class Decimator:
 
 
 class TopicSource:
-    """One forwarded topic as the bridge's server pulls it: the raw messages that arrived since
-    the last `take`, thinned on header time if asked (receive time for messages without a header).
+    """One forwarded topic as the bridge's server pulls it.
 
-    `take_all()` returns [(CDR bytes, receive time ns or 0)] (ros_topics.RawReader.take_all);
-    `take()` returns [(receive time ns, CDR bytes)], the very bytes rclpy delivered."""
+    `take()` returns the raw messages that arrived since the last call as [(receive time ns,
+    CDR bytes)], the very bytes rclpy delivered, thinned on header time if asked (on receive
+    time for messages without a header). `take_all()` gives them as [(CDR bytes, receive time
+    ns or 0)] (ros_topics.RawReader.take_all).
+    """
 
     def __init__(self, take_all: Callable[[], list[tuple[bytes, int]]], decimator: Decimator | None, stamped: bool,
                  clock: Callable[[], int] = time.time_ns) -> None:
