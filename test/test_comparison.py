@@ -1,0 +1,113 @@
+"""The comparison library (fault_monitor.comparison) on a tiny simulated dataset: a stage trains,
+caches and reports; a second call trains nothing; the figures, the ceiling and both noise
+routes do what they say."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fault_monitor.comparison.noise import add_input_noise, stream_noise_windows
+from fault_monitor.comparison.runs import find_run
+from fault_monitor.comparison.scores import ceiling, figures
+from fault_monitor.comparison.settings import Settings, load_average
+from fault_monitor.comparison.stages import combined_report, stage_methods
+from fault_monitor.comparison.store import WindowStore
+from fault_monitor.dataset import append_index, write_episode, write_header
+from fault_monitor.labels import CODES
+from sim_joint.generate_dataset import simulate
+from sim_joint.protocols import paper_episodes
+from sim_joint.robot import JOINT_NAMES
+from sim_joint.simulator import STREAMS
+
+
+@pytest.fixture(scope="module")
+def settings(tmp_path_factory) -> Settings:
+    """The paper protocol's 10 conditions on shoulder_joint and foreArm_joint, 2 s each."""
+    root = Path(tmp_path_factory.mktemp("comparison"))
+    data = root / "paper"
+    write_header(data, "paper", 5, JOINT_NAMES, STREAMS, {"num_episodes": 20})
+    for spec in paper_episodes(seed=5):
+        if spec.window_joints[0] in (0, 2):
+            spec = replace(spec, duration_s=2.0)
+            append_index(data, write_episode(data, spec.to_dict(), simulate(spec)))
+    return Settings(paper_data=data, generalization_data=root / "none", results=root / "results",
+                    cache=root / "cache", quick=True, methods=("SVM", "DCNN"), workers=1)
+
+
+@pytest.fixture(scope="module")
+def store(settings) -> WindowStore:
+    return WindowStore(settings)
+
+
+def test_a_stage_trains_caches_and_reports(settings, store):
+    stage_methods(settings, store, "paper", time.perf_counter(), load_average())
+    text = (settings.results / "compare_paper.md").read_text()
+    for row in ("| SVM (e) |", "| DCNN (e) |", "| DCNN (c) |"):
+        assert row in text
+    assert "observable balanced %" in text and "Physical ceiling of this test split" in text
+    run = find_run(settings, store, "paper", "SVM")
+    assert run is not None and run.ok
+    figs = run.figures
+    assert 0.0 <= figs["balanced_accuracy"] <= 1.0 and figs["windows"] == run.result["windows"]["test"]
+    assert set(figs["recall"]) == set(CODES) and figs["mean_set_size"] >= 1.0
+    # shoulder_joint carries no gravity: its offsets have twins, so some fault windows are hidden
+    assert figs["observable_windows"] < figs["windows"]
+    # the previous input's windows are scored with the residual front end's hidden modes of their own samples
+    old = find_run(settings, store, "paper", "DCNN", variant="c")
+    assert old.predictions()["hidden"].any()
+    # a second call trains nothing: the cached result is returned as it was
+    written = (run.directory / "result.json").stat().st_mtime_ns
+    stage_methods(settings, store, "paper", time.perf_counter(), load_average())
+    assert (run.directory / "result.json").stat().st_mtime_ns == written
+    combined_report(settings, store, time.perf_counter(), load_average())
+    assert "| SVM (e) |" in (settings.results / "compare_methods.md").read_text()
+    rows = (settings.results / "compare_paper.csv").read_text().splitlines()
+    assert rows[0].startswith("protocol,method,input") and len(rows) == 4
+
+
+def test_a_changed_recipe_is_not_served_from_the_cache(settings, store):
+    assert find_run(settings, store, "paper", "DCNN") is not None
+    assert find_run(settings, store, "paper", "DCNN", epochs=3) is None
+
+
+def test_figures_and_the_ceiling_of_twins():
+    truth = np.array([1, 1, 9, 9, 0, 0])          # F2 F2 F10 F10 F1 F1
+    hidden = np.zeros((6, 6), dtype=bool)
+    hidden[0] = [True, False, False, False, False, True]   # the first F2 is hidden: a twin of F10
+    predicted = np.array([9, 1, 9, 9, 0, 2])
+    f = figures(truth, predicted, hidden)
+    assert f["accuracy"] == pytest.approx(4 / 6)
+    assert f["observable_windows"] == 5 and f["observable_recall"]["F2"] == 1.0
+    assert f["set_accuracy"] == pytest.approx(3 / 4)   # the hidden F2 said F10: its set holds F2
+    label = np.array([9, 1, 9, 9, 0, 0])               # canonical: the hidden F2 is trained as F10
+    c = ceiling(truth, label, np.zeros(6, dtype=np.int64))
+    assert c["accuracy"] == pytest.approx(5 / 6) and c["hidden_windows"] == 1
+    assert c["hidden_classes_by_joint"] == [(0, "F2")]
+
+
+def test_input_noise_spares_the_indicator_channels_and_has_the_asked_power():
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((64, 4, 4096)).astype(np.float32) + 3.0
+    x[:, 3] = 1.0
+    noisy = add_input_noise(x, 10.0, [3], np.random.default_rng(1))
+    assert np.array_equal(noisy[:, 3], x[:, 3])
+    ratio = np.mean(x[:, :3].astype(np.float64) ** 2) / np.mean((noisy[:, :3] - x[:, :3]) ** 2)
+    assert 10 * np.log10(ratio) == pytest.approx(10.0, abs=0.1)
+
+
+def test_stream_noise_recomputes_the_front_end_from_the_raw_streams(settings, store):
+    """At an SNR of 200 dB the recomputed windows equal the stored ones; at 10 dB they do not."""
+    test = store.get("paper", 512, "e").of_split("test")
+    sample = test.subset(np.arange(0, len(test), max(1, len(test) // 40)))
+    clean = sample.batch()
+    assert np.allclose(stream_noise_windows(store, "paper", sample, 200.0).batch(), clean, rtol=1e-3, atol=1e-4)
+    noisy = stream_noise_windows(store, "paper", sample, 10.0).batch()
+    assert not np.allclose(noisy, clean, rtol=1e-2, atol=1e-3)
+    # the indicator channels (frozen flags aside, which noise on the velocity clears) are untouched
+    onehot = sample.spec.indicator_channels[-7:]
+    assert np.array_equal(noisy[:, onehot], clean[:, onehot])
