@@ -73,8 +73,10 @@ def inputs(module: DCNN, batch: int, seed: int) -> np.ndarray:
 
 def interleaved_times(fns: list[Callable[[np.ndarray], np.ndarray]], x: np.ndarray, calls: int,
                       rounds: int = 20) -> list[np.ndarray]:
-    """Per-call seconds of each fn, `calls` back-to-back calls each, taken in `rounds` interleaved
-    slices: a load that drifts on the shared machine weighs on every variant alike."""
+    """Time `calls` back-to-back calls of each fn (seconds per call), in `rounds` interleaved slices.
+
+    A load that drifts on the shared machine weighs on every variant alike.
+    """
     for fn in fns:
         for _ in range(20):
             fn(x)
@@ -116,7 +118,7 @@ class CopysignForward(torch.nn.Module):
 
 
 def lean_forms(module: DCNN) -> dict[str, object]:
-    """The lean form with each form of the first convolution (lowering.FIRST_FORMS)."""
+    """Lower the module with each form of the first convolution (lowering.FIRST_FORMS)."""
     return {form: lower(module, (module.in_channels, module.window), first=form) for form in FIRST_FORMS}
 
 
@@ -221,7 +223,7 @@ def measure_model(name: str, module: DCNN, runtime, repeats: int, compile_too: b
 
 
 def chunk_sweep(name: str, backend: InferenceBackend, x512: np.ndarray) -> list[dict]:
-    """The backend at batch 512, run in chunks of each size (BATCH_CHUNK is the default)."""
+    """Time the backend at batch 512 run in chunks of each size (BATCH_CHUNK is the default)."""
     sizes = (6, 16, 32, 64, 128, 512)
 
     def chunked(size: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -238,7 +240,7 @@ def chunk_sweep(name: str, backend: InferenceBackend, x512: np.ndarray) -> list[
 
 
 def asinh_spellings(module: DCNN, repeats: int) -> list[dict]:
-    """The input transform alone, in the old and the exportable spelling, on 6 windows."""
+    """Time the input transform alone, in the old and the exportable spelling, on 6 windows."""
     x = torch.from_numpy(inputs(module, 6, 3))
     z = (x - module.mean[None, :, None]) / module.std[None, :, None]
     spellings = {"asinh as copysign(log(|x| + sqrt(x^2 + 1)), x) (before)":

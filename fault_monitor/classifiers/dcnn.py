@@ -63,7 +63,7 @@ class DCNN(nn.Module):
         self.std.copy_(torch.as_tensor(std, dtype=torch.float32))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, C, N1) raw fused windows -> logits (B, outputs)."""
+        """Map raw windows x (B, C, N1) to logits (B, outputs)."""
         x = (x - self.mean[None, :, None]) / self.std[None, :, None]
         if self.compress:
             # asinh(x) = sign(x) log(|x| + sqrt(x^2 + 1)): 4x faster than torch.asinh on CPU,

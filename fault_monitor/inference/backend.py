@@ -48,7 +48,7 @@ def log_once(level: int, message: str) -> None:
 
 
 def probe_input(module: nn.Module, input_shape: tuple[int, int]) -> np.ndarray:
-    """A fixed batch spanning five decades of amplitude around the module's centre, if it has one."""
+    """Draw the fixed probe batch: five decades of amplitude around the module's centre, if it has one."""
     rng = np.random.default_rng(PROBE_SEED)
     channels, window = input_shape
     t = rng.standard_normal((PROBE_BATCH, channels, window)) * 10.0 ** rng.uniform(-2, 3, (PROBE_BATCH, channels, 1))
@@ -64,7 +64,7 @@ def torch_logits(module: nn.Module, x: np.ndarray) -> np.ndarray:
 
 
 def logit_error(got: np.ndarray, reference: np.ndarray) -> float:
-    """max |got - reference| over max(1, max |reference|): what LOGIT_TOLERANCE bounds."""
+    """Return max |got - reference| over max(1, max |reference|), what LOGIT_TOLERANCE bounds."""
     if got.shape != reference.shape:
         return float("inf")
     scale = max(1.0, float(np.abs(reference).max(initial=0.0)))
@@ -141,7 +141,7 @@ class InferenceBackend(ABC):
     @classmethod
     def for_module(cls, module: nn.Module, model_id: str, input_shape: tuple[int, int], prefer: str = "auto",
                    cache_dir: Path | None = None, threads: int = 1) -> "InferenceBackend":
-        """The fastest backend that reproduces the module's logits (see the module docstring)."""
+        """Build the fastest backend that reproduces the module's logits (see the module docstring)."""
         from fault_monitor.inference.factory import build_backend  # the factory imports this module
         return build_backend(module, model_id, (int(input_shape[0]), int(input_shape[1])), prefer, cache_dir,
                              threads)

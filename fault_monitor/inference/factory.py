@@ -40,7 +40,7 @@ def import_runtime() -> tuple[ModuleType | None, str]:
 
 def make_session(runtime: ModuleType, graph: bytes, threads: int, level: str = OPTIMISATION_LEVEL,
                  optimised_path: Path | None = None):
-    """An ONNX Runtime CPU session; optimised_path: where to write the optimised graph (inspection)."""
+    """Open an ONNX Runtime CPU session; optimised_path: where to write the optimised graph (inspection)."""
     options = runtime.SessionOptions()
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1

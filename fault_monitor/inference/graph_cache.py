@@ -142,8 +142,10 @@ class GraphCache:
         return graph_path, ""
 
     def prune(self, keep: Path) -> None:
-        """Delete the least recently used graphs of ours (a sidecar in our format beside them) beyond
-        MAX_ENTRIES; other files in the directory are never touched."""
+        """Delete our least recently used graphs beyond MAX_ENTRIES.
+
+        Ours: a sidecar in our format beside them; other files in the directory are never touched.
+        """
         ours = []
         for path in self.directory.glob("*.onnx"):
             try:

@@ -45,7 +45,8 @@ class FrontEnd:
     The raw samples are first scattered into the folded layout (B, C, S, Z), where
     [b, c, s, t] holds padded sample t*S + s, then normalised and compressed in place: scale
     and shift are stored in that layout, zero at the padding, so the padding stays zero
-    (asinh(0) = 0) and every pass over the data is contiguous."""
+    (asinh(0) = 0) and every pass over the data is contiguous.
+    """
 
     scale: np.ndarray                                   # (1, C, S, Z) float32: 1 / std, 0 in the padding
     shift: np.ndarray                                   # (1, C, S, Z) float32: -mean / std, 0 in the padding
@@ -89,7 +90,8 @@ class LeanNetwork(nn.Module):
     """The DCNN after its input transform: BatchNorm folded into the convolutions, then the module's own head.
 
     planar: the same layers as 2-D ones over a height of 1, what ONNX Runtime runs fastest; torch
-    runs the 1-D ones faster (its 2-D max pool over a height of 1 is several times slower)."""
+    runs the 1-D ones faster (its 2-D max pool over a height of 1 is several times slower).
+    """
 
     def __init__(self, features: nn.Sequential, head: nn.Module, planar: bool = False) -> None:
         super().__init__()
@@ -98,7 +100,7 @@ class LeanNetwork(nn.Module):
         self.planar = planar
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        """z (B, C*S, Z) from FrontEnd -> the module's logits."""
+        """Map the front end's (B, C*S, Z) output to the module's logits."""
         if self.planar:
             return self.head(self.features(z.unsqueeze(2)).squeeze(2))
         return self.head(self.features(z))
@@ -156,8 +158,11 @@ def _conv1d(weight: torch.Tensor, bias: torch.Tensor, padding: int, stride: int 
 
 
 class PhaseMax(nn.Module):
-    """Max over `phases` equal channel groups: a max pool of kernel = stride = phases whose inputs
-    the phase-pooled first convolution computed side by side as channels."""
+    """Max over `phases` equal groups of channels.
+
+    A max pool of kernel = stride = phases whose inputs the phase-pooled first convolution
+    computed side by side as channels.
+    """
 
     def __init__(self, phases: int, group: int) -> None:
         super().__init__()
@@ -172,13 +177,16 @@ class PhaseMax(nn.Module):
 
 
 def _pooled_phases(conv: nn.Conv1d, window: int, after: list[nn.Module]) -> int:
-    """P when the first convolution is followed by ReLU and a max pool of kernel = stride = P that
-    covers every output position; else 1 (no phase pooling)."""
+    """Return the phases P the first max pool allows (1: no phase pooling).
+
+    P when the first convolution is followed by ReLU and a max pool of kernel = stride = P
+    that covers every output position.
+    """
     if len(after) < 2 or not isinstance(after[0], nn.ReLU) or not isinstance(after[1], nn.MaxPool1d):
         return 1
     pool = after[1]
-    kernel, stride, padding = (v[0] if isinstance(v, tuple) else v for v in (pool.kernel_size, pool.stride,
-                                                                            pool.padding))
+    kernel, stride, padding = (v[0] if isinstance(v, tuple) else v
+                               for v in (pool.kernel_size, pool.stride, pool.padding))
     length = (window + 2 * conv.padding[0] - conv.kernel_size[0]) // conv.stride[0] + 1
     if kernel != stride or kernel < 2 or padding or pool.dilation not in (1, (1,)) or pool.return_indices:
         return 1
@@ -187,11 +195,12 @@ def _pooled_phases(conv: nn.Conv1d, window: int, after: list[nn.Module]) -> int:
 
 def _first_block(conv: nn.Conv1d, bn: nn.BatchNorm1d | None, window: int, form: str,
                  phases: int) -> tuple[list[nn.Module], int, int]:
-    """The first convolution on the front end's padded input: (layers, samples F folded per position, positions Z).
+    """Lower the first convolution onto the front end's input: (layers, fold F, positions Z).
 
     "strided": the convolution as it is (F = 1). "space-to-depth": F = S, a stride-1 convolution of
     ceil(K / S) taps over C*S channels. "phase-pooled" (phases P > 1): F = P*S, P output positions
-    per folded position as P groups of channels, then PhaseMax in place of the max pool."""
+    per folded position as P groups of channels, then PhaseMax in place of the max pool.
+    """
     _check_conv(conv)
     weight, bias = _folded(conv, bn)
     (kernel,), (stride,), (padding,) = conv.kernel_size, conv.stride, conv.padding
@@ -222,7 +231,7 @@ def _pool(pool: nn.MaxPool1d) -> nn.MaxPool1d:
 
 
 def _layers(features: nn.Module) -> list[nn.Module]:
-    """The feature extractor as a flat list of leaf layers (nested Sequentials unrolled)."""
+    """Flatten the feature extractor into its leaf layers (nested Sequentials unrolled)."""
     if not isinstance(features, nn.Sequential):
         raise NotLowerable(f"features is a {type(features).__name__}, not a Sequential")
     flat: list[nn.Module] = []
@@ -268,9 +277,10 @@ FIRST_FORMS = ("phase-pooled", "space-to-depth", "strided")
 
 
 def lower(module: nn.Module, input_shape: tuple[int, int], first: str = "phase-pooled") -> Lowered:
-    """The lean form of a DCNN in eval mode; NotLowerable says why a module has none.
+    """Build the lean form of a DCNN in eval mode; NotLowerable says why a module has none.
 
-    first: the form of the first convolution (_first_block); the others are the benchmark's comparison."""
+    first: the form of the first convolution (_first_block); the others are the benchmark's comparison.
+    """
     if first not in FIRST_FORMS:
         raise ValueError(f"first={first!r}; expected one of {FIRST_FORMS}")
     if not isinstance(module, DCNN):
