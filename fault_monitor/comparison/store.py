@@ -45,6 +45,7 @@ class WindowStore:
         self.settings = settings
         self.root = settings.cache
         self._sets: dict[str, WindowSet] = {}
+        self._signals: dict[str, np.ndarray] = {}    # by file name: window sets of several N1 share one array
         self._datasets: dict[str, Dataset] = {}
 
     # -- datasets and calibrations -----------------------------------------------------
@@ -131,9 +132,10 @@ class WindowStore:
             self._sets[name] = self._load(name) or self._build(name, key, protocol, window, variant)
         return replace(self._sets[name], spec=self.spec(protocol, variant))
 
-    def _signals_path(self, key: dict) -> Path:
+    def _signals_path(self, key: dict, shape: tuple[int, ...]) -> Path:
+        """One file per (data, per-joint signals, shape): window sets of other N1 reuse it."""
         signal_key = {k: key[k] for k in ("data", "spec")}
-        return self.root / "signals" / f"{key['spec']['kind']}_{digest(signal_key)}.npy"
+        return self.root / "signals" / f"{key['spec']['kind']}_{digest(signal_key)}_{'x'.join(map(str, shape))}.npy"
 
     def _build(self, name: str, key: dict, protocol: str, window: int, variant: str) -> WindowSet:
         started = time.perf_counter()
@@ -146,11 +148,12 @@ class WindowStore:
         ws.info["dataset"] = key["data"]
         directory = self.root / "windows" / name
         directory.mkdir(parents=True, exist_ok=True)
-        signals = self._signals_path(key)
+        signals = self._signals_path(key, ws.signals.shape)
         if not signals.is_file():
             signals.parent.mkdir(parents=True, exist_ok=True)
             np.save(signals.with_suffix(".part.npy"), ws.signals)
             signals.with_suffix(".part.npy").rename(signals)
+        ws.signals = self._signals.setdefault(signals.name, ws.signals)
         np.savez(directory / "index.npz", **{a: getattr(ws, a) for a in ARRAYS})
         meta = {"key": key, "window": window, "signals": signals.name, "info": ws.info}
         (directory / "meta.json").write_text(json.dumps(meta, indent=1, default=str) + "\n")
@@ -163,7 +166,9 @@ class WindowStore:
         if not (directory / "meta.json").is_file():
             return None
         meta = json.loads((directory / "meta.json").read_text())
-        signals = np.load(self.root / "signals" / meta["signals"])
+        if meta["signals"] not in self._signals:
+            self._signals[meta["signals"]] = np.load(self.root / "signals" / meta["signals"])
+        signals = self._signals[meta["signals"]]
         with np.load(directory / "index.npz") as z:
             arrays = {a: z[a] for a in ARRAYS}
         return WindowSet(signals=signals, window=int(meta["window"]), info=meta["info"], **arrays)
