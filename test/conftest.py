@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -16,6 +17,8 @@ REPO = Path(__file__).resolve().parent.parent
 os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_LOG_DIR", str(REPO / ".ros_log"))
+# Derived ONNX graphs of the tests' models go to a directory of this run, not the user's cache.
+os.environ.setdefault("FAULT_MONITOR_CACHE_DIR", tempfile.mkdtemp(prefix="fault_monitor_test_cache_"))
 
 from fault_monitor import processes as child_processes  # noqa: E402
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
