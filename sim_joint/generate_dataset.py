@@ -28,6 +28,7 @@ from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
 
+from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
@@ -53,7 +54,8 @@ def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR, calibratio
 def _work(args: tuple[Path, dict, str, bool]) -> tuple[EpisodeRecord, float]:
     root, spec_dict, integrator, calibration = args
     start = time.process_time()
-    arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator, calibration)
+    with threadpool_limits(1):  # one process per core: BLAS threads on top would fight over them
+        arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator, calibration)
     record = write_episode(root, spec_dict, arrays)
     return record, time.process_time() - start
 
