@@ -131,8 +131,9 @@ class StatusBoard:
 def load_fusion(path: str | Path | None = None) -> tuple[Fusion, list[str] | None, str]:
     """(coefficients, joint names they belong to or None, where they came from).
 
-    The shipped model's coefficients (models/dcnn.json, key `fusion`), so the page shows
-    what the classifier sees; Fusion() defaults when no model has been trained yet.
+    The shipped model's Eq. 12 coefficients (models/dcnn.json, key `fusion`, or `input.fusion`
+    for a model on the residual input, whose page chart is still the seed paper's fused signal);
+    Fusion() defaults when no model has been trained yet.
     """
     file = Path(path) if path else share_path(MODEL_INFO)
     if not file.is_file():
@@ -141,7 +142,7 @@ def load_fusion(path: str | Path | None = None) -> tuple[Fusion, list[str] | Non
         return Fusion(), None, "Fusion() defaults (no models/dcnn.json yet)"
     try:
         info = json.loads(file.read_text())
-        fusion = Fusion.from_dict(info["fusion"])
+        fusion = Fusion.from_dict(info["fusion"] if "fusion" in info else info["input"]["fusion"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{file}: no usable 'fusion' coefficients ({type(exc).__name__}: {exc})") from None
     names = next((info[k] for k in ("joints", "joint_names") if isinstance(info.get(k), list)), None)
