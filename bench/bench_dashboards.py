@@ -26,13 +26,13 @@ import resource
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
-from common import BIN, REPO, Domain, cpu_seconds, print_table, start, stop, write_results
+from common import (BIN, BRIDGE_PORT_LINE, REPO, Domain, SpunNode, cpu_seconds, foxglove_clients, print_table, start,
+                    stop, write_results)
 
-PORT_LINES = {"bridge": re.compile(r"ws://127\.0\.0\.1:(\d+)"), "page": re.compile(r"http://127\.0\.0\.1:(\d+)/")}
+PORT_LINES = {"bridge": BRIDGE_PORT_LINE, "page": re.compile(r"http://127\.0\.0\.1:(\d+)/")}
 SETTLE_S = 2.0          # after clients leave: the dashboards unsubscribe (discovery period 0.5 s)
 GOAL = 1.20
 
@@ -41,12 +41,7 @@ GOAL = 1.20
 async def run_clients(bridge_url: str, page_url: str, count: int, seconds: float) -> dict:
     import websockets
 
-    from fault_monitor.dashboards.foxglove_client import FoxgloveClient
-    from fault_monitor.dashboards.streams import DEFAULT_TOPICS
-
-    foxglove = [await FoxgloveClient.connect(bridge_url) for _ in range(count)]
-    for client in foxglove:
-        await client.subscribe(DEFAULT_TOPICS)
+    foxglove = await foxglove_clients(bridge_url, count)
     pages = [await websockets.connect(page_url, max_size=None) for _ in range(count)]
     page_counts = [0] * count
 
@@ -94,39 +89,23 @@ def clients_worker(args: list[str]) -> int:
 DASHBOARD_STATUSES = ("dashboard_bridge: clients", "dashboard: page")
 
 
-class LatencyListener:
+class LatencyListener(SpunNode):
     """Collects the monitor's latency_ms per /fault_label message with its arrival time.
 
     And the dashboards' latest own status from /diagnostics (drops, refusals).
     """
 
     def __init__(self) -> None:
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        rclpy.init()
-        self.node = rclpy.create_node("bench_dashboards_listener")
+        super().__init__("bench_dashboards_listener")
         self.samples: list[tuple[float, float]] = []
         self.dashboards: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "fault_label", self._on_label,
                                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, 10)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        import rclpy
-        from rclpy.executors import ExternalShutdownException
-        from rclpy.experimental import EventsExecutor
-
-        executor = EventsExecutor()
-        executor.add_node(self.node)
-        try:
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        except ExternalShutdownException:
-            pass
+        self.spin_in_thread()
 
     def _on_label(self, msg) -> None:
         values = {kv.key: kv.value for kv in msg.status[0].values}
@@ -140,12 +119,6 @@ class LatencyListener:
 
     def between(self, begin: float, end: float) -> list[float]:
         return [latency for t, latency in self.samples if begin <= t < end]
-
-    def close(self) -> None:
-        import rclpy
-
-        rclpy.try_shutdown()
-        self._thread.join(timeout=5)
 
 
 def wait_for_line(log: Path, pattern: re.Pattern, proc: subprocess.Popen, timeout: float = 60.0) -> re.Match:

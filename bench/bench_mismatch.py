@@ -62,7 +62,7 @@ def window_scores(model, level: float, episodes: int, seed: int, root: Path) -> 
 
 
 def healthy_spec(rng: np.random.Generator, level: float, episode: int) -> EpisodeSpec:
-    """A healthy minute on a plant `level` away from the model (its own mismatch seed)."""
+    """Return a healthy minute's episode on a plant `level` away from the model (its own mismatch seed)."""
     return EpisodeSpec(episode_id=episode, protocol="generalization", seed=int(rng.integers(1 << 31)),
                        duration_s=EPISODE_S, trajectory=random_trajectory(rng), payload_kg=float(rng.uniform(0, 3)),
                        noise_scale=float(rng.uniform(0.5, 2.0)), label="F10", fault_joint=-1, fault=HEALTHY_JOINT,
@@ -70,8 +70,11 @@ def healthy_spec(rng: np.random.Generator, level: float, episode: int) -> Episod
 
 
 def healthy_alarms(model, level: float, minutes: float, seed: int, calibrate: bool = True) -> dict:
-    """Label changes to a fault on healthy arms; each arm identified from its own commissioning
-    run first (as dataset episodes are), unless `calibrate` is False (the nominal URDF)."""
+    """Count label changes to a fault on healthy arms.
+
+    Each arm is identified from its own commissioning run first (as dataset episodes are), unless `calibrate`
+    is False (the nominal URDF).
+    """
     rng = np.random.default_rng(seed)
     alarms_by_joint = dict.fromkeys(JOINT_NAMES, 0)
     seconds = 0.0
@@ -112,7 +115,8 @@ def main() -> None:
             scores = window_scores(model, level, args.episodes, 3100 + i, Path(tmp))
             alarms = healthy_alarms(model, level, args.healthy_minutes, 4100 + i)
             uncalibrated = healthy_alarms(model, level, args.healthy_minutes, 4100 + i, calibrate=False)
-            rows.append({"mismatch_pct": round(100 * level, 1), **{k: v for k, v in scores.items() if k != "recall_pct"},
+            rows.append({"mismatch_pct": round(100 * level, 1),
+                         **{k: v for k, v in scores.items() if k != "recall_pct"},
                          **{k: v for k, v in alarms.items() if k != "false_alarms_by_joint"},
                          "uncalibrated_false_alarms_per_joint_hour": uncalibrated["false_alarms_per_joint_hour"],
                          **{f"recall_{c}": scores["recall_pct"][c] for c in CODES},

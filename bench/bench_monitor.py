@@ -24,8 +24,9 @@
 
     .venv/bin/python bench/bench_monitor.py [--seconds 60] [--memory-minutes 10] [--healthy-minutes 10]
                                             [--onsets-per-class 6] [--model PATH] [--baseline-tree DIR]
-                                            [--skip-live | --skip-offline]
-Writes results/bench_monitor_live.* (1, 2), bench_monitor_offline.* and bench_monitor_delay.* (3).
+                                            [--tag T] [--skip-live | --skip-offline]
+Writes results/bench_monitor_live.* (1, 2), bench_monitor_offline.* and bench_monitor_delay.* (3); with --tag T,
+bench_monitor_live_T.* and so on.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ MS = 1_000_000
 HOP = 50
 
 BARE = r"""
-import rclpy, signal, sys
+import json, rclpy, signal, sys
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -68,11 +69,19 @@ from rclpy.signals import SignalHandlerOptions
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 node = rclpy.create_node("bare_subscriber")
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-count = [0]
-def on_msg(msg):
-    count[0] += 1
-node.create_subscription(JointState, "joint_states", on_msg, qos)
-node.create_subscription(JointState, "joint_commands", on_msg, qos)
+seen = {}   # per topic: messages, last stamp (ms), samples missing between stamps (the same count as the monitor's)
+def subscribe(topic):
+    state = seen[topic] = {"messages": 0, "last": -1, "lost": 0, "gaps": 0}
+    def on_msg(msg):
+        stamp = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + 500_000) // 1_000_000
+        state["messages"] += 1
+        if state["last"] >= 0 and 1 < stamp - state["last"] <= 1000:
+            state["lost"] += stamp - state["last"] - 1
+            state["gaps"] += 1
+        state["last"] = max(state["last"], stamp)
+    node.create_subscription(JointState, topic, on_msg, qos)
+subscribe("joint_states")
+subscribe("joint_commands")
 ex = EventsExecutor(); ex.add_node(node)
 # spin_once slices, as the monitor's run_node: EventsExecutor.spin() busy-waits in rclpy 7.1
 stop = []
@@ -80,6 +89,7 @@ signal.signal(signal.SIGINT, lambda *a: stop.append(1))
 signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
 while not stop:
     ex.spin_once(timeout_sec=0.1)
+json.dump(seen, open(sys.argv[1], "w"))
 """
 
 LISTENER = r"""
@@ -112,15 +122,18 @@ json.dump({"latency": latency, "diagnostics": diag, "labels": labels[0], "second
 
 # -- 1. live --------------------------------------------------------------------------------
 def live_run(seconds: float, executor: str, tmp: Path, model_path: str, tree: str | None = None) -> dict:
-    """sim_joint + monitor + bare subscriber + listener; CPU and RSS over the same `seconds`. `tree`: a copy
-    of another version's fault_monitor/ (and sim_joint/) for the monitor to run instead of this checkout's."""
+    """Run sim_joint, monitor, a bare subscriber and a listener; CPU and RSS over the same `seconds`.
+
+    `tree`: a copy of another version's fault_monitor/ (and sim_joint/) for the monitor to run instead of
+    this checkout's.
+    """
     with Domain() as domain:
         (tmp / "bare.py").write_text(BARE)
         (tmp / "listener.py").write_text(LISTENER)
         env = domain.env | ({"PYTHONPATH": tree} if tree else {})
         monitor = start([str(BIN / "monitor"), "--ros-args", "-p", f"executor:={executor}", "-p",
                          f"model_path:={model_path}"], env, tmp / f"monitor_{executor}.log")
-        bare = start([str(BIN / "python"), str(tmp / "bare.py")], domain.env, tmp / "bare.log")
+        bare = start([str(BIN / "python"), str(tmp / "bare.py"), str(tmp / "bare.json")], domain.env, tmp / "bare.log")
         time.sleep(4.0)  # model load and discovery before the stream starts
         sim = start([str(BIN / "sim_joint"), "--ros-args", "-p", f"duration:={seconds + 30}"], domain.env,
                     tmp / "sim.log")
@@ -143,6 +156,8 @@ def live_run(seconds: float, executor: str, tmp: Path, model_path: str, tree: st
         for proc in (sim, monitor, bare):
             stop(proc)
         out = json.loads((tmp / "out.json").read_text())
+        out["bare"] = json.loads((tmp / "bare.json").read_text()) if (tmp / "bare.json").exists() else {}
+        out["sim_resyncs"] = (tmp / "sim.log").read_text(errors="replace").count("re-anchoring")
     return summarize_live(out, monitor_cpu, bare_cpu, rss, alive, (load_before, load_after))
 
 
@@ -164,6 +179,8 @@ def summarize_live(out: dict, monitor_cpu: float, bare_cpu: float, rss: list, al
             "latency_n": int(latency.size), "labels_per_s": out["labels"] / max(out["seconds"], 1e-9),
             "rss_start_mb": rss[0][1], "rss_after_minute_mb": after_minute[0], "rss_end_mb": rss[-1][1],
             "rss_max_mb": max(m for _, m in rss), "monitor_alive": alive, "load": loads,
+            "stalls": total("stalls"), "bare_lost": sum(t.get("lost", 0) for t in out["bare"].values()),
+            "sim_resyncs": out["sim_resyncs"],
             "inference": diag.get("monitor: inference", {})}
 
 
@@ -177,7 +194,8 @@ def live_rows(r: dict, label: str, seconds: float) -> list[dict]:
          "unit": f"ratio (goal <= 1.3); {loads}"},
         {"figure": f"samples lost ({label}, {seconds:.0f} s)", "value": str(r["lost"]),
          "unit": f"of {r['messages']} messages; {r['gaps']} gaps, {r['out_of_order']} out of order, "
-                 f"{r['rejected']} rejected (goal 0)"},
+                 f"{r['rejected']} rejected, {r['stalls']} stalls; the bare subscriber lost {r['bare_lost']}; "
+                 f"sim_joint fell 1 s behind {r['sim_resyncs']} times (goal 0)"},
         {"figure": f"/fault_label latency p50 / p99 ({label})",
          "value": f"{r['latency_p50']:.2f} / {r['latency_p99']:.2f}",
          "unit": f"ms (goal p99 <= 5; n={r['latency_n']}); {loads}"},
@@ -190,9 +208,9 @@ def live_rows(r: dict, label: str, seconds: float) -> list[dict]:
 
 def memory_rows(r: dict, minutes: float) -> list[dict]:
     growth = 100 * (r["rss_end_mb"] / r["rss_after_minute_mb"] - 1)
+    detail = f"{r['rss_after_minute_mb']:.1f} -> {r['rss_end_mb']:.1f} MB, max {r['rss_max_mb']:.1f}"
     return [{"figure": f"monitor memory growth over {minutes:g} min (end vs after the first minute)",
-             "value": f"{growth:+.2f}", "unit": f"% (goal <= 5); {r['rss_after_minute_mb']:.1f} -> "
-                                              f"{r['rss_end_mb']:.1f} MB, max {r['rss_max_mb']:.1f}"}]
+             "value": f"{growth:+.2f}", "unit": f"% (goal <= 5); {detail}"}]
 
 
 # -- 2. in process ---------------------------------------------------------------------------
@@ -236,7 +254,7 @@ def encoded_streams(seconds: float, seed: int = 3) -> tuple[list[bytes], list[by
 
 
 def hop_cost(model: LoadedModel, seconds: float = 20.0) -> dict:
-    """The node's work in process: add() per message as its callbacks call it, and each hop's stages."""
+    """Time the node's work in process: add() per message as its callbacks call it, and each hop's stages."""
     from fault_monitor.ros.fault_label import fault_label_message
 
     states, commands = encoded_streams(seconds)
@@ -319,7 +337,7 @@ def fault_sizes(fault: JointFault) -> np.ndarray:
 
 def observable(model: LoadedModel, streams, payload: float, joint: int, fault: JointFault, onset: int,
                debounce: int) -> bool:
-    """The residual front end tells the class apart on its joint in `debounce` consecutive hops after the onset."""
+    """Say whether the residual front end tells the class apart on its joint in `debounce` hops in a row."""
     spec = model.spec if model.spec.kind == "residual" else InputSpec()
     robot = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=payload))
     block = ResidualFilter(robot, spec.residual).process(streams["q_sensor"], streams["v_sensor"],
@@ -468,9 +486,12 @@ def main() -> None:
     parser.add_argument("--baseline-tree", default="", help="a directory holding another version's fault_monitor/ "
                         "and sim_joint/ (git archive <commit> fault_monitor sim_joint models | tar -x -C DIR): its "
                         "monitor is measured beside this checkout's, events executor, same run")
+    parser.add_argument("--tag", default="", help="results/bench_monitor_<part>_<tag>.* instead of "
+                        "bench_monitor_<part>.* (e.g. a stand-in model's run beside the shipped one's)")
     parser.add_argument("--skip-live", action="store_true", help="only the offline figures (3)")
     parser.add_argument("--skip-offline", action="store_true", help="only the live and in-process figures (1, 2)")
     args = parser.parse_args()
+    suffix = f"_{args.tag}" if args.tag else ""
     model = load_model(args.model)
     model.use_backend(threads=1)
     meta = {"model": model.model_id, "model_path": str(model.path), "input": model.spec.kind, "window": model.window,
@@ -480,9 +501,8 @@ def main() -> None:
         rows = in_process_rows(hop_cost(model), residual_cost(model))
         rows += run_live(args, model)
         print_table(rows)
-        write_results("bench_monitor_live", rows, meta | {"seconds": args.seconds,
-                                                          "memory_minutes": args.memory_minutes,
-                                                          "load_average_at_start": load_before})
+        write_results(f"bench_monitor_live{suffix}", rows, meta | {
+            "seconds": args.seconds, "memory_minutes": args.memory_minutes, "load_average_at_start": load_before})
     if args.skip_offline:
         return
     delay_rows, delay = detection_delays(model, args.onsets_per_class)
@@ -492,8 +512,8 @@ def main() -> None:
     print_table(offline)
     print()
     print_table(delay_rows)
-    write_results("bench_monitor_offline", offline, meta | {"healthy": healthy, "summary": delay})
-    write_results("bench_monitor_delay", delay_rows, meta | {"onsets_per_class": args.onsets_per_class})
+    write_results(f"bench_monitor_offline{suffix}", offline, meta | {"healthy": healthy, "summary": delay})
+    write_results(f"bench_monitor_delay{suffix}", delay_rows, meta | {"onsets_per_class": args.onsets_per_class})
 
 
 if __name__ == "__main__":

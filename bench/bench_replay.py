@@ -107,8 +107,10 @@ def fleet_warm(bags: list[Path], warmup: Path, out: Path, workers: int) -> tuple
 
 
 def single_bag_rows(bag: Path, model, seconds: float, threads: int, tmp: Path, repeat: int) -> list[dict]:
-    """The three single-bag figures, each the best of `repeat` interleaved rounds (a shared machine's
-    other load only ever slows a run down)."""
+    """Measure the three single-bag figures, each the best of `repeat` interleaved rounds.
+
+    The best, because a shared machine's other load only ever slows a run down.
+    """
     options = ReplayOptions(threads=threads, timeline=False)
     labels = ("pipeline alone", "replay, report only", "replay, writing the output bag")
     best = dict.fromkeys(labels, float("inf"))

@@ -36,7 +36,7 @@ CONVERGED = "rk4_0.1ms"
 
 
 def simulation_only(integrator: str = DEFAULT_INTEGRATOR, mismatch: float = 0.0, episodes: int = 4) -> float:
-    """Simulated seconds per CPU second over the first `episodes` episodes of seed 123."""
+    """Measure simulated seconds per CPU second over the first `episodes` episodes of seed 123."""
     specs = generalization_episodes(seed=123, num_episodes=episodes, mismatch_fixed=mismatch)
     cpu = simulated = 0.0
     for spec in specs:
@@ -56,8 +56,8 @@ def accuracy() -> list[dict]:
         for integrator in (DEFAULT_INTEGRATOR, REFERENCE, CONVERGED):
             sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
             q[integrator] = sim.run(spec.num_samples)["q_true"]
-        errors = [np.abs(q[a] - q[b]).max() for a, b in ((DEFAULT_INTEGRATOR, REFERENCE),
-                                                          (REFERENCE, CONVERGED), (DEFAULT_INTEGRATOR, CONVERGED))]
+        pairs = ((DEFAULT_INTEGRATOR, REFERENCE), (REFERENCE, CONVERGED), (DEFAULT_INTEGRATOR, CONVERGED))
+        errors = [np.abs(q[a] - q[b]).max() for a, b in pairs]
         kind = "healthy" if spec.fault_joint < 0 else "faulty"
         worst[kind] = np.maximum(worst[kind], errors)
     rows = []
@@ -89,7 +89,8 @@ arrivals = {"joint_states": [], "joint_commands": []}
 stamps = {"joint_states": [], "joint_commands": []}
 def cb(topic):
     def f(msg):
-        arrivals[topic].append(time.perf_counter()); stamps[topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        arrivals[topic].append(time.perf_counter())
+        stamps[topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
     return f
 for t in arrivals:
     node.create_subscription(JointState, t, cb(t), QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -100,7 +101,8 @@ while not arrivals["joint_states"]:
 t0 = time.perf_counter()
 while time.perf_counter() - t0 < seconds + 1.0:
     ex.spin_once(timeout_sec=0.05)
-np.savez(out, **{f"a_{k}": np.array(v) for k, v in arrivals.items()}, **{f"s_{k}": np.array(v) for k, v in stamps.items()})
+np.savez(out, **{f"a_{k}": np.array(v) for k, v in arrivals.items()},
+         **{f"s_{k}": np.array(v) for k, v in stamps.items()})
 """
 
 
@@ -110,7 +112,8 @@ def live(seconds: float) -> list[dict]:
         tmp = Path(tmp)
         script = tmp / "listener.py"
         script.write_text(LISTENER)
-        sim = start([str(BIN / "sim_joint"), "--ros-args", "-p", f"duration:={seconds + 8}"], domain.env, tmp / "sim.log")
+        sim = start([str(BIN / "sim_joint"), "--ros-args", "-p", f"duration:={seconds + 8}"], domain.env,
+                    tmp / "sim.log")
         time.sleep(2.0)
         listener = start([str(BIN / "python"), str(script), str(seconds), str(tmp / "out.npz")], domain.env,
                          tmp / "listener.log")
@@ -133,8 +136,8 @@ def live(seconds: float) -> list[dict]:
                          "unit": "ms"})
             rows.append({"figure": f"live {topic} max interval", "value": f"{gaps.max():.3f}", "unit": "ms"})
             spacing = set(np.diff(stamps).tolist())
-            rows.append({"figure": f"live {topic} stamp spacing", "value": ",".join(str(s // 1000) for s in
-                                                                                     sorted(spacing)), "unit": "us"})
+            rows.append({"figure": f"live {topic} stamp spacing",
+                         "value": ",".join(str(s // 1000) for s in sorted(spacing)), "unit": "us"})
         rows.append({"figure": "live sim_joint CPU", "value": f"{100 * sim_cpu:.1f}", "unit": "% of one core"})
     return rows
 

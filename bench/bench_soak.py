@@ -36,7 +36,6 @@ import asyncio
 import json
 import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -46,7 +45,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from common import BIN, Domain, cpu_seconds, load_average, print_table, rss_mb, start, stop, write_results
+from common import (BIN, BRIDGE_PORT_LINE, Domain, SpunNode, cpu_seconds, foxglove_clients, load_average, print_table,
+                    rss_mb, start, stop, write_results)
 
 MS = 1_000_000
 STREAMS = ("joint_states", "joint_commands")
@@ -68,13 +68,14 @@ MUST_STAY_ZERO = ("out_of_order", "gaps", "dropped_samples", "rejected_too_old",
 RECENT_MS = 200
 FAR_S = 30
 SAMPLE_S = 5.0
-PORT_LINE = re.compile(r"ws://127\.0\.0\.1:(\d+)")
 
 
 # -- the injector (child process: bench_soak.py --injector OUT --rate R --seed S) ----------------
 class Injector:
-    """Bad messages on both streams at `rate` per second (exponential spacing); SIGUSR1 pauses, SIGUSR2
-    resumes, SIGINT ends and writes the tally (per stream and kind, in messages) to `out`."""
+    """Bad messages on both streams at `rate` per second (exponential spacing).
+
+    SIGUSR1 pauses, SIGUSR2 resumes; run_injector writes the tally (per stream and kind, in messages) on SIGINT.
+    """
 
     def __init__(self, node, rate: float, seed: int) -> None:
         import numpy as np
@@ -117,9 +118,9 @@ class Injector:
     def state(self, names, stamp_ns: int, position, effort=None):
         from fault_monitor.ros.stamps import to_time
 
+        effort = [0.0] * len(names) if effort is None else effort
         msg = self.JointState(name=list(names), position=[float(x) for x in position],
-                              velocity=[0.0] * len(names), effort=[float(x) for x in (effort if effort is not None
-                                                                                       else [0.0] * len(names))])
+                              velocity=[0.0] * len(names), effort=[float(x) for x in effort])
         msg.header.stamp = to_time(stamp_ns)
         return msg
 
@@ -180,16 +181,11 @@ def run_injector(out: Path, rate: float, seed: int) -> int:
 
 # -- the clients (child process: bench_soak.py --clients-worker URL N) --------------------------
 async def run_clients(url: str, count: int) -> dict:
-    from fault_monitor.dashboards.foxglove_client import FoxgloveClient
-    from fault_monitor.dashboards.streams import DEFAULT_TOPICS
-
     stop_event = asyncio.Event()
     loop = asyncio.get_running_loop()
     for s in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(s, stop_event.set)
-    clients = [await FoxgloveClient.connect(url) for _ in range(count)]
-    for client in clients:
-        await client.subscribe(DEFAULT_TOPICS)
+    clients = await foxglove_clients(url, count)
     received = [Counter() for _ in clients]
     started = time.monotonic()
     while not stop_event.is_set():
@@ -207,37 +203,21 @@ async def run_clients(url: str, count: int) -> dict:
 
 
 # -- the bench --------------------------------------------------------------------------------
-class Listener:
+class Listener(SpunNode):
     """/fault_label (per message: when, stamp, all STALE?, every joint labelled?) and the latest /diagnostics."""
 
     def __init__(self) -> None:
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        rclpy.init()
-        self.node = rclpy.create_node("soak_listener")
+        super().__init__("soak_listener")
         self.labels: list[tuple[float, int, bool, bool]] = []
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.diagnostics_at = 0.0
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(DiagnosticArray, "fault_label", self._on_label, qos)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, qos)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        import rclpy
-        from rclpy.executors import ExternalShutdownException
-        from rclpy.experimental import EventsExecutor
-
-        executor = EventsExecutor()
-        executor.add_node(self.node)
-        try:
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        except ExternalShutdownException:
-            pass
+        self.spin_in_thread()
 
     def _on_label(self, msg) -> None:
         stale = all(s.level == b"\x03" for s in msg.status)
@@ -256,15 +236,9 @@ class Listener:
                 return t, stamp
         return None
 
-    def close(self) -> None:
-        import rclpy
-
-        rclpy.try_shutdown()
-        self._thread.join(timeout=5)
-
 
 def schedule_text(seconds: float, seed: int) -> str:
-    """A fault every 40 s of sim time on a joint in turn, each class in turn, healed after 15 s."""
+    """Schedule a fault every 40 s of sim time on a joint in turn, each class in turn, healed after 15 s."""
     from fault_monitor.labels import FAULTS
     from sim_joint.robot import JOINT_NAMES
 
@@ -343,8 +317,8 @@ def start_stack(stack: Stack, listener: Listener, tmp: Path) -> None:
     stack.start("injector", [str(BIN / "python"), __file__, "--injector", str(tmp / "tally.json"), "--rate",
                              str(args.rate), "--seed", str(args.seed)])
     if args.clients:
-        wait_until(lambda: PORT_LINE.search(stack.log("bridge")) is not None, 60, "the bridge's port", stack)
-        port = PORT_LINE.search(stack.log("bridge")).group(1)
+        wait_until(lambda: BRIDGE_PORT_LINE.search(stack.log("bridge")) is not None, 60, "the bridge's port", stack)
+        port = BRIDGE_PORT_LINE.search(stack.log("bridge")).group(1)
         stack.start("clients", [str(BIN / "python"), __file__, "--clients-worker", f"ws://127.0.0.1:{port}",
                                 str(args.clients)])
 
@@ -513,8 +487,8 @@ def summary_rows(run: dict, end: dict, stack: Stack) -> list[dict]:
              "check": "ok" if not crashed and not problems else "MISSED"},
             {"figure": "bad messages injected (both streams)", "value": str(injected),
              "unit": ", ".join(f"{kind} {n}" for kind, n in by_kind.most_common()), "check": ""},
-            {"figure": "restart: STALE after the old simulator stopped", "value": f"{r.get('stale_after_stop_s', 0):.2f}",
-             "unit": "s (stale_timeout 0.5 s)", "check": ""},
+            {"figure": "restart: STALE after the old simulator stopped",
+             "value": f"{r.get('stale_after_stop_s', 0):.2f}", "unit": "s (stale_timeout 0.5 s)", "check": ""},
             {"figure": "restart: labels after the new simulator started",
              "value": f"{r.get('labels_after_new_sim_s', 0):.1f}",
              "unit": f"s wall (its start-up included); {r.get('labels_after_first_new_hop_ms')} ms of sensor time "

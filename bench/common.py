@@ -1,13 +1,14 @@
-"""Helpers shared by the benches: the ROS environment, child processes, CPU accounting, output."""
+"""Helpers shared by the benches: the ROS environment, child processes, listeners, CPU accounting, output."""
 
 from __future__ import annotations
 
 import csv
 import json
 import os
-import signal
+import re
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -18,6 +19,8 @@ os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 sys.path.insert(0, str(REPO))
 
+from fault_monitor import processes  # noqa: E402
+from fault_monitor.host import cpu_description  # noqa: E402
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -38,7 +41,7 @@ def rss_mb(pid: int) -> float:
 
 
 def load_average() -> tuple[float, float, float]:
-    """The 1, 5 and 15 minute load averages, rounded."""
+    """Return the 1, 5 and 15 minute load averages, rounded."""
     one, five, fifteen = os.getloadavg()
     return round(one, 2), round(five, 2), round(fifteen, 2)
 
@@ -57,18 +60,62 @@ class Domain:
 
 
 def start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
-    log.parent.mkdir(parents=True, exist_ok=True)
-    return subprocess.Popen(args, env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT, cwd=REPO)
+    """Start `args` in the repository with stdout and stderr into `log` (fault_monitor.processes.start)."""
+    return processes.start(args, env, log, cwd=REPO)
 
 
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+stop = processes.stop   # SIGINT, then SIGKILL after a timeout, as the demo and the tests stop theirs
+
+
+class SpunNode:
+    """The bench's own rclpy node (in the default context), spun by an EventsExecutor in a daemon thread.
+
+    A subclass creates its subscriptions on self.node, then calls spin_in_thread(); close() shuts rclpy down.
+    """
+
+    def __init__(self, name: str) -> None:
+        import rclpy
+
+        rclpy.init()
+        self.node = rclpy.create_node(name)
+
+    def spin_in_thread(self) -> None:
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        import rclpy
+        from rclpy.executors import ExternalShutdownException
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+        executor.add_node(self.node)
         try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:
+            pass
+
+    def close(self) -> None:
+        import rclpy
+
+        rclpy.try_shutdown()
+        self._thread.join(timeout=5)
+
+
+# dashboard_bridge's log line with the port it listens on (started with port:=0)
+BRIDGE_PORT_LINE = re.compile(r"ws://127\.0\.0\.1:(\d+)")
+
+
+async def foxglove_clients(url: str, count: int) -> list:
+    """Connect `count` Foxglove clients to the bridge at `url`, each subscribed to its default topics."""
+    from fault_monitor.dashboards.foxglove_client import FoxgloveClient
+    from fault_monitor.dashboards.streams import DEFAULT_TOPICS
+
+    clients = [await FoxgloveClient.connect(url) for _ in range(count)]
+    for client in clients:
+        await client.subscribe(DEFAULT_TOPICS)
+    return clients
 
 
 def write_results(name: str, rows: list[dict], meta: dict) -> None:
@@ -85,14 +132,7 @@ def write_results(name: str, rows: list[dict], meta: dict) -> None:
 
 
 def machine() -> str:
-    cpus = os.cpu_count()
-    model = ""
-    try:
-        model = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                     if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpus} CPUs {model}".strip()
+    return cpu_description()
 
 
 def print_table(rows: list[dict]) -> None:

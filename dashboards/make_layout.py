@@ -17,10 +17,9 @@ import json
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+from fault_monitor.labels import HEALTHY, LABELS
 
-from fault_monitor.labels import HEALTHY, LABELS  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 LAYOUT_FILE = HERE / "fault_monitor.json"
 JOINTS = ("shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint", "wrist3_joint")

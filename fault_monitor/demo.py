@@ -1,5 +1,6 @@
-"""`demo` (`make demo`): sim_joint and monitor as two processes, a scripted fault schedule,
-a live per-joint table, and a summary of detections, delays and false alarms.
+"""`demo` (`make demo`): sim_joint and monitor as two processes, with a scripted fault schedule.
+
+A live per-joint table, and a summary of detections, delays and false alarms.
 
     demo --duration 60            (make demo DURATION=60)
 Ctrl-C stops both processes cleanly and still prints the summary.

@@ -25,8 +25,8 @@ import numpy as np
 
 from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import HEALTHY
-from fault_monitor.metrics import (confusion_table, observability_summary, per_class_table, plot_confusion,
-                                   script_lines, summarize)
+from fault_monitor.metrics import (confusion_table, hidden_share_by_joint, hidden_share_table, observability_summary,
+                                   per_class_table, plot_confusion, script_lines, summarize)
 from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model, probabilities
 from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 
@@ -55,6 +55,8 @@ def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, 
     summary = summarize(windows.truth, predicted)
     if model.spec.kind == "residual":
         summary["observability"] = observability_summary(windows.truth, predicted, windows.hidden)
+        summary["observability"]["hidden_share_by_joint"] = hidden_share_by_joint(
+            windows.truth, windows.hidden, windows.joint, list(dataset.header.get("joint_names", [])))
     summary["operating_point"] = model.meta.get("operating_point", {}).get("alpha") if operating_point else None
     names = dataset.header.get("joint_names", [])
     faults = windows.truth != HEALTHY.index
@@ -75,6 +77,9 @@ def report_text(summary: dict) -> str:
         recall = observable["observable_per_class_recall"]
         parts += ["", "observable recall per class: " + ", ".join(
             f"{c} {'–' if r is None else f'{100 * r:.1f}'}" for c, r in recall.items())]
+        if observable.get("hidden_share_by_joint"):
+            parts += ["", "% of each fault class's windows with an indistinguishable twin (observability.py):",
+                      hidden_share_table(observable["hidden_share_by_joint"])]
     return "\n".join(parts + [""] + script_lines(summary, observable))
 
 

@@ -36,127 +36,26 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-
 from fault_monitor.bag import BagError, BagWriter
 from fault_monitor.bag.writer import DEFAULT_COMPRESSION_LEVEL
 from fault_monitor.labels import FAULTS
-from fault_monitor.resources import share_path
+from fault_monitor.scenarios import SCENARIO_DIR, Scenario, ScenarioError, load_scenario, scenario_files
 from fault_monitor.version import code_version
 from sim_joint.faults import JointFault
 from sim_joint.interface import PARAMETERS, STREAM_QOS, TRUTH_QOS
 from sim_joint.messages import TruthTracker, joint_state
 from sim_joint.robot import JOINT_NAMES
-from sim_joint.schedule import ScheduleError, parse_schedule, read_yaml
-from sim_joint.simulator import SAMPLE_PERIOD_S, ArmSimulator, NoiseConfig, ScheduledFault, SimConfig, Streams
-from sim_joint.trajectory import SineTrajectory
+from sim_joint.simulator import SAMPLE_PERIOD_S, ArmSimulator, ScheduledFault, Streams
 
 SIM_EPOCH_NS = 1_700_000_000 * 1_000_000_000   # 2023-11-14T22:13:20Z: stamp of sample 0
 SAMPLE_NS = 1_000_000
 TRUTH_PERIOD_SAMPLES = 1000                      # sim_joint's truth_period default (1 s)
-SCENARIO_DIR = "bags/scenarios"
 TOPICS = ("/joint_states", "/joint_commands", "/fault_truth")
-MAX_DURATION_S = 3600.0
 COMPRESSION_LEVEL = DEFAULT_COMPRESSION_LEVEL  # levels up to 19 shrink these bags by under 3 %, at 8x the time
-_SCENARIO_KEYS = {"description", "duration", "seed", "payload_kg", "noise_scale", "trajectory", "faults"}
-_TRAJECTORY_KEYS = ("amplitude", "frequency", "phase", "offset")
-
-
-class ScenarioError(ValueError):
-    pass
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A validated scenario file."""
-
-    name: str
-    source: str
-    description: str
-    duration_s: float
-    seed: int
-    payload_kg: float
-    noise_scale: float
-    trajectory: SineTrajectory
-    schedule: tuple[ScheduledFault, ...]
-
-    @property
-    def num_samples(self) -> int:
-        return int(round(self.duration_s * 1000))
-
-    def sim_config(self) -> SimConfig:
-        return SimConfig(trajectory=self.trajectory, payload_kg=self.payload_kg,
-                         noise=NoiseConfig(scale=self.noise_scale), seed=self.seed)
-
-
-def _number(data: dict, key: str, where: str, default: float | None = None) -> float:
-    value = data.get(key, default)
-    if value is None:
-        raise ScenarioError(f"{where}: missing '{key}'")
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ScenarioError(f"{where}: '{key}' must be a finite number, got {value!r}")
-    return float(value)
-
-
-def parse_scenario(data: object, name: str, source: str) -> Scenario:
-    """Validate a loaded scenario document; every error names the file and the key."""
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: expected a mapping with duration, seed and faults")
-    unknown = set(data) - _SCENARIO_KEYS
-    if unknown:
-        raise ScenarioError(f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_SCENARIO_KEYS)}")
-    duration = _number(data, "duration", source)
-    if not 0 < duration <= MAX_DURATION_S:
-        raise ScenarioError(f"{source}: duration must lie in (0, {MAX_DURATION_S:g}] s, got {duration:g}")
-    seed = data.get("seed")
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ScenarioError(f"{source}: 'seed' must be an integer >= 0, got {seed!r}")
-    payload = _number(data, "payload_kg", source, 0.0)
-    noise_scale = _number(data, "noise_scale", source, 1.0)
-    if noise_scale < 0:
-        raise ScenarioError(f"{source}: noise_scale must be >= 0, got {noise_scale:g}")
-    overrides = data.get("trajectory") or {}
-    if not isinstance(overrides, dict) or set(overrides) - set(_TRAJECTORY_KEYS):
-        raise ScenarioError(f"{source}: 'trajectory' must be a mapping of {', '.join(_TRAJECTORY_KEYS)} "
-                            f"(6 values each), got {overrides!r}")
-    try:
-        trajectory = SineTrajectory(**{k: tuple(float(x) for x in v) for k, v in overrides.items()})
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"{source}: trajectory: {exc}") from None
-    faults = data.get("faults") or []
-    try:
-        schedule = parse_schedule({"faults": faults}, source)
-    except ScheduleError as exc:
-        raise ScenarioError(str(exc)) from None
-    late = [e for e in schedule if e.time_s >= duration]
-    if late:
-        raise ScenarioError(f"{source}: fault at {late[0].time_s:g} s is not before the end ({duration:g} s)")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise ScenarioError(f"{source}: 'description' must be text")
-    scenario = Scenario(name, source, " ".join(description.split()), duration, seed, payload, noise_scale, trajectory,
-                        tuple(schedule))
-    try:  # the payload and trajectory limits, checked where the simulator checks them
-        ArmSimulator(scenario.sim_config())
-    except ValueError as exc:
-        raise ScenarioError(f"{source}: {exc}") from None
-    return scenario
-
-
-def load_scenario(path: str | Path) -> Scenario:
-    path = Path(path)
-    return parse_scenario(read_yaml(path, "scenario", ScenarioError), path.stem, str(path))
-
-
-def scenario_files(directory: str | Path | None = None) -> list[Path]:
-    root = Path(directory) if directory is not None else share_path(SCENARIO_DIR)
-    files = sorted(root.glob("*.yaml"))
-    if not files:
-        raise ScenarioError(f"{root}: no scenario files (*.yaml)")
-    return files
 
 
 def event_sample(time_s: float) -> int:
-    """The sample at whose start ArmSimulator applies an event at time_s (its own comparison)."""
+    """Return the sample at whose start ArmSimulator applies an event at time_s (its own comparison)."""
     k = max(0, int(math.floor(time_s / SAMPLE_PERIOD_S)) - 2)
     while not time_s <= k * SAMPLE_PERIOD_S + 1e-12:
         k += 1
@@ -173,8 +72,11 @@ def _segments(num_samples: int, schedule: tuple[ScheduledFault, ...]) -> list[tu
 
 @dataclass
 class BagStats:
-    """What writing one bag took: CPU seconds of the simulation and of the bag writing
-    (message building, serialization, compression) for `simulated_s` of data."""
+    """What writing one bag took, for `simulated_s` of data.
+
+    CPU seconds of the simulation and of the bag writing (message building, serialization,
+    compression).
+    """
 
     path: Path
     simulated_s: float
@@ -202,7 +104,7 @@ class BagStats:
 
 
 def stream_qos() -> dict[str, list]:
-    """The profiles sim_joint offers per topic (its own constants, so bags cannot drift from it)."""
+    """Return the profiles sim_joint offers per topic (its own constants, so bags cannot drift from it)."""
     return {"/joint_states": [STREAM_QOS], "/joint_commands": [STREAM_QOS], "/fault_truth": [TRUTH_QOS]}
 
 
@@ -288,7 +190,7 @@ def _parameters(fault: JointFault) -> str:
 
 
 def scenario_markdown(scenario: Scenario) -> str:
-    """The bags/README.md section of a scenario (the README's test keeps the two equal)."""
+    """Return the bags/README.md section of a scenario (the README's test keeps the two equal)."""
     lines = [f"### {scenario.name}.mcap", "", scenario.description, "",
              f"{scenario.duration_s:g} s, seed {scenario.seed}, payload {scenario.payload_kg:g} kg, noise x"
              f"{scenario.noise_scale:g}; topics {', '.join(TOPICS)}.", ""]
@@ -307,7 +209,7 @@ SIZE_BUDGET_BYTES = 20_000_000
 
 
 def readme_block(scenarios: list[Scenario], sizes: dict[str, int], counts: dict[str, int]) -> str:
-    """The generated part of bags/README.md: the table of bags and one section per scenario."""
+    """Return the generated part of bags/README.md: the table of bags and one section per scenario."""
     lines = ["| file | duration | size | messages |", "|---|---|---|---|"]
     for s in scenarios:
         lines.append(f"| {s.name}.mcap | {s.duration_s:g} s | {sizes[s.name] / 1e6:.1f} MB | {counts[s.name]} |")

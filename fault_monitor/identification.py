@@ -126,8 +126,11 @@ def _filtered_regressors(robot: RobotModel, y: np.ndarray, yd: np.ndarray, confi
 
 
 def _smooth(x: np.ndarray, config: IdentificationConfig) -> np.ndarray:
-    """Both sides of the fit alike: a boxcar over `decimate` samples, every `decimate`-th kept, then
-    the residual's first-order low-pass at that rate (five times cheaper than at 1 kHz)."""
+    """Smooth both sides of the fit alike.
+
+    A boxcar over `decimate` samples, every `decimate`-th kept, then the residual's first-order
+    low-pass at that rate (five times cheaper than at 1 kHz).
+    """
     k = config.decimate
     x = x[WARM_UP_SAMPLES: WARM_UP_SAMPLES + (len(x) - WARM_UP_SAMPLES) // k * k]
     boxed = x.reshape(-1, k, x.shape[1]).mean(axis=1)
@@ -138,8 +141,11 @@ def _smooth(x: np.ndarray, config: IdentificationConfig) -> np.ndarray:
 
 def identify(robot: RobotModel, segments: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
              config: IdentificationConfig = IdentificationConfig(), source: str = "") -> Calibration:
-    """Fit the dynamics to HEALTHY runs: segments of (y, yd, tau) (T, J) sensed position, velocity,
-    measured torque, each a contiguous stretch (filtered on its own)."""
+    """Fit the dynamics to HEALTHY runs.
+
+    Segments of (y, yd, tau) (T, J) sensed position, velocity, measured torque, each a
+    contiguous stretch (filtered on its own).
+    """
     phis, targets = [], []
     for y, yd, tau in segments:
         y, yd, tau = (np.asarray(a, dtype=np.float64) for a in (y, yd, tau))
@@ -167,7 +173,7 @@ def identify(robot: RobotModel, segments: list[tuple[np.ndarray, np.ndarray, np.
 
 
 def calibrated(robot: RobotModel, calibration: Calibration) -> RobotModel:
-    """The robot model with the identified parameters (the URDF's kinematics kept)."""
+    """Return the robot model with the identified parameters (the URDF's kinematics kept)."""
     if tuple(calibration.joints) != tuple(robot.joints):
         raise RobotModelError(f"{calibration.source or 'calibration'}: made for joints {list(calibration.joints)}, "
                               f"not {list(robot.joints)}")

@@ -84,7 +84,7 @@ def get_label(key: str | int) -> FaultLabel:
 
 
 def label_for_kinds(sensor: FaultKind, actuator: FaultKind) -> FaultLabel:
-    """The label of a (sensor, actuator) combination; raises if the set has none for it."""
+    """Return the label of a (sensor, actuator) combination; raises if the set has none for it."""
     for label in LABELS:
         if label.sensor is sensor and label.actuator is actuator:
             return label
@@ -92,12 +92,12 @@ def label_for_kinds(sensor: FaultKind, actuator: FaultKind) -> FaultLabel:
 
 
 def label_set_signature() -> list[str]:
-    """What a model file records to prove it was trained on this label set."""
+    """Return what a model file records to prove it was trained on this label set."""
     return [label.text for label in LABELS]
 
 
 def markdown_table() -> str:
-    """The README's table, generated from LABELS so the two cannot drift apart."""
+    """Return the README's table, generated from LABELS so the two cannot drift apart."""
     sensor = {_H: "λ = 1, f_b = 0", _G: "0 < λ < 1", _O: "f_b ≠ 0", _M: "λ = 0"}
     actuator = {_H: "ρ = 1, f_a = 0", _G: "0 < ρ < 1", _O: "f_a ≠ 0", _M: "ρ = 0"}
     rows = ["| label | name | sensor | actuator |", "|---|---|---|---|"]

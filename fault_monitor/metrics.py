@@ -135,8 +135,40 @@ def observability_summary(truth: np.ndarray, predicted: np.ndarray, hidden: np.n
     }
 
 
+def hidden_share_by_joint(truth: np.ndarray, hidden: np.ndarray, joint: np.ndarray,
+                          names: list[str]) -> dict[str, dict[str, float | None]]:
+    """Per joint and fault class: the share of its windows whose truth has an indistinguishable twin.
+
+    The per-joint observability table of README and the model card, measured on a dataset's
+    windows (observability.py decides per window), not written by hand.
+    """
+    from fault_monitor.observability import set_masks
+
+    truth, joint = np.asarray(truth), np.asarray(joint)
+    twins = set_masks(truth, hidden).sum(axis=1) > 1
+    table = {}
+    for j in sorted(set(joint.tolist())):
+        name = names[j] if j < len(names) else str(j)
+        row = {}
+        for i, code in enumerate(CODES[:-1]):
+            sel = (joint == j) & (truth == i)
+            row[code] = _f(twins[sel].mean()) if sel.any() else None
+        table[name] = row
+    return table
+
+
+def hidden_share_table(table: dict[str, dict[str, float | None]]) -> str:
+    """Return the per-joint table as markdown: % of each class's windows the physics cannot tell apart."""
+    codes = list(CODES[:-1])
+    lines = ["| joint | " + " | ".join(codes) + " |", "|---|" + "---|" * len(codes)]
+    for name, row in table.items():
+        cells = ["–" if row[c] is None else f"{100 * row[c]:.0f}" for c in codes]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def script_lines(summary: dict, observable: dict | None) -> list[str]:
-    """The lines `evaluate` prints for scripts (one figure each, fixed wording)."""
+    """Return the lines `evaluate` prints for scripts (one figure each, fixed wording)."""
     lines = [f"balanced {_pct(summary['balanced_accuracy'])} %"]
     if observable is not None:
         lines.append(f"observable balanced {_pct(observable['observable_balanced_accuracy'])} %")

@@ -97,12 +97,12 @@ class InputSpec:
                    fusion=Fusion.from_dict(d["fusion"]), residual=ResidualConfig.from_dict(d["residual"]))
 
     def select_fusion(self, order: list[int]) -> "InputSpec":
-        """The same input for monitored joints taken from the model's joints in `order`."""
+        """Return the same input for monitored joints taken from the model's joints in `order`."""
         return InputSpec(self.kind, self.context, len(order), self.fusion.select(order), self.residual)
 
     # -- stage 1 ------------------------------------------------------------------------
     def signals(self, streams: Mapping[str, np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
-        """Per-joint signals (..., J, C, T) float32 from streams given as (..., J, T) arrays."""
+        """Return the per-joint signals as (..., J, C, T) float32, from streams given as (..., J, T) arrays."""
         if self.kind != "residual":
             return fuse(streams["q_sensor"], streams["q_ref"], streams["tau_meas"], self.fusion, out=out)
         shape = streams["q_sensor"].shape
@@ -124,7 +124,7 @@ class InputSpec:
     # -- stage 2 ------------------------------------------------------------------------
     def classifier_input(self, signals: np.ndarray, target: np.ndarray, commands: np.ndarray | bool = True
                          ) -> np.ndarray:
-        """signals (B, J, C, T), target (B,) joint index, commands (B,) or scalar -> (B, C_in, T) float32."""
+        """Map signals (B, J, C, T), target (B,) joint index, commands (B,) or scalar to (B, C_in, T) float32."""
         batch, joints, _, length = signals.shape
         target = np.asarray(target, dtype=np.int64)
         if self.kind != "residual":
@@ -160,7 +160,8 @@ def actuator_fit(r_a: np.ndarray, tau_cmd: np.ndarray) -> np.ndarray:
     """Per window, r_a ~ kappa tau_cmd + f by least squares: (B, 3) kappa, kappa / se, f / se.
 
     kappa = rho - 1 (0 healthy, -1 a limp actuator); the standard errors come from the fit's
-    own residual, so a constant tau_cmd (gain and offset confounded) gives small z-scores."""
+    own residual, so a constant tau_cmd (gain and offset confounded) gives small z-scores.
+    """
     r = r_a.astype(np.float64)
     tau = tau_cmd.astype(np.float64)
     n = r.shape[-1]
@@ -187,7 +188,7 @@ def _context_layout(signals: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def spec_from_metadata(meta: Mapping) -> InputSpec:
-    """The InputSpec of a model's metadata (models before the residual front end: fusion + context)."""
+    """Return the InputSpec of a model's metadata (models before the residual front end: fusion + context)."""
     if "input" in meta:
         return InputSpec.from_dict(meta["input"])
     fusion = Fusion.from_dict(meta["fusion"])

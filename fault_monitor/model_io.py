@@ -100,7 +100,8 @@ class LoadedModel:
 
         The network is trained on class-balanced epochs, so its softmax assumes equal class
         frequencies; at the operating point the probabilities are re-weighted by the class
-        prior of real operation to the power alpha (alpha = 0: the raw network)."""
+        prior of real operation to the power alpha (alpha = 0: the raw network).
+        """
         return probabilities(self.logits(x), self.log_prior if operating_point else None)
 
 
@@ -160,7 +161,8 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
     names = meta.get("joint_names", [])
     if (not isinstance(names, list) or len(names) > MAX_JOINTS
             or not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names)):
-        raise ModelLoadError(f"{meta_path}: joint_names must be a list of distinct non-empty names, got {names!r}"[:300])
+        raise ModelLoadError(
+            f"{meta_path}: joint_names must be a list of distinct non-empty names, got {names!r}"[:300])
     try:
         spec = spec_from_metadata(meta)
         observability = ObservabilityConfig.from_dict(meta["observability"]) if meta.get("observability") \

@@ -31,7 +31,8 @@ def choose_operating_point(model: torch.nn.Module, train: WindowSet, val: Window
     Training epochs are class-balanced, real operation is mostly healthy: the class prior
     (frequencies of the training labels) to the power alpha is added to the logits. alpha
     is the one of ALPHAS with the best macro-F1 on the validation windows in their natural
-    proportions (it weighs false alarms, through precision, against missed faults)."""
+    proportions (it weighs false alarms, through precision, against missed faults).
+    """
     counts = np.bincount(train.label, minlength=NUM_CLASSES).astype(np.float64) + 1.0
     prior = counts / counts.sum()
     logits = predict_logits(model, val)

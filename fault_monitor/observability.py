@@ -76,7 +76,8 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
 
     `sizes` (B, 3): the window's true fault sizes |f_b| (rad), kappa, 1 - rho where known
     (training and evaluation: is THIS fault visible?); otherwise the smallest fault of each
-    class (the monitor: could a fault of that class hide here?)."""
+    class (the monitor: could a fault of that class hide here?).
+    """
     joint = np.asarray(joint, dtype=np.int64)
     offset_min = np.full(joint.shape, config.offset_min)
     kappa_min = np.full(joint.shape, config.kappa_min)
@@ -107,7 +108,7 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
 
 
 def _component_class(kind: FaultKind, hidden: np.ndarray, sensor: bool) -> frozenset[FaultKind]:
-    """The kinds a component could be, given the hidden modes (one window)."""
+    """Return the kinds a component could be, given the hidden modes (one window)."""
     same = {kind}
     if sensor:
         if hidden[0] and kind in (FaultKind.HEALTHY, FaultKind.OFFSET):
@@ -134,9 +135,9 @@ def ambiguity_set(label: FaultLabel, hidden: np.ndarray) -> tuple[FaultLabel, ..
 
 
 def canonical(label: FaultLabel, hidden: np.ndarray) -> FaultLabel:
-    """The simplest member of label's ambiguity set: what the classifier is trained to say."""
-    return min(ambiguity_set(label, hidden), key=lambda other: (_RANK[other.actuator] + _RANK[other.sensor],
-                                                              _RANK[other.sensor], other.class_id))
+    """Return the simplest member of label's ambiguity set: what the classifier is trained to say."""
+    return min(ambiguity_set(label, hidden),
+               key=lambda other: (_RANK[other.actuator] + _RANK[other.sensor], _RANK[other.sensor], other.class_id))
 
 
 def set_masks(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
@@ -167,12 +168,15 @@ def canonical_labels(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
 
 
 def offset_signatures(robot, poses: int = 2000, seed: int = 0) -> np.ndarray:
-    """(poses, J): for each sampled pose, the largest change of any joint's static torque that the
-    smallest sensor offset (1 degree) of joint j causes, |dg/dq_j| offset_min, in N m.
+    """Return the static-torque signature of the smallest sensor offset, (poses, J) in N m.
+
+    For each sampled pose, the largest change of any joint's static torque that the smallest
+    sensor offset (1 degree) of joint j causes: |dg/dq_j| offset_min.
 
     Poses are uniform within +-0.8 rad of the home pose (the working range of the trajectories);
     the payload is the robot model's. A column of zeros is a joint whose angle never enters the
-    dynamics: no residual can see a constant offset there."""
+    dynamics: no residual can see a constant offset there.
+    """
     import pinocchio as pin
 
     model, data = robot.model, robot.model.createData()

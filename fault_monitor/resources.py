@@ -13,7 +13,7 @@ SOURCE_ROOT = Path(__file__).resolve().parent.parent
 
 
 def share_path(relative: str) -> Path:
-    """Absolute path of a shipped file, e.g. share_path('models/dcnn.pt')."""
+    """Return the absolute path of a shipped file, `relative` such as 'models/dcnn.pt'."""
     in_source = SOURCE_ROOT / relative
     if (SOURCE_ROOT / "package.xml").is_file() and in_source.exists():
         return in_source

@@ -53,7 +53,8 @@ class RobotParameters:
         if not (math.isfinite(self.rated_payload_kg) and self.rated_payload_kg >= 0):
             raise RobotModelError(f"rated payload must be finite and >= 0, got {self.rated_payload_kg}")
         if not (math.isfinite(self.payload_kg) and 0.0 <= self.payload_kg <= self.rated_payload_kg):
-            raise RobotModelError(f"payload {self.payload_kg} kg outside the arm's rating 0..{self.rated_payload_kg} kg")
+            raise RobotModelError(
+                f"payload {self.payload_kg} kg outside the arm's rating 0..{self.rated_payload_kg} kg")
         for name in ("friction", "armature"):
             values = getattr(self, name)
             if len(values) != joints:
@@ -85,7 +86,8 @@ class RobotModel:
 def read_urdf(description: str | Path | None, source: str | None = None) -> tuple[str, str]:
     """(URDF text, source) from None (the shipped URDF), a file path, or URDF text itself.
 
-    With `source` (e.g. a topic name) the description is always the text itself."""
+    With `source` (e.g. a topic name) the description is always the text itself.
+    """
     if source is not None:
         return str(description or ""), source
     if description is None or (isinstance(description, str) and not description.strip()):
@@ -105,10 +107,11 @@ def read_urdf(description: str | Path | None, source: str | None = None) -> tupl
 
 def build_robot_model(description: str | Path | None, joints: tuple[str, ...] | list[str],
                       parameters: RobotParameters = RobotParameters(), source: str | None = None) -> RobotModel:
-    """The monitor's model of the arm; raises RobotModelError naming what is wrong.
+    """Build the monitor's model of the arm; raises RobotModelError naming what is wrong.
 
     `source` names where URDF text came from (a topic); without it a description that does
-    not start with '<' is a file path."""
+    not start with '<' is a file path.
+    """
     text, source = read_urdf(description, source)
     if "<robot" not in text:
         raise RobotModelError(f"{source}: not URDF (no <robot> element)")
@@ -123,8 +126,8 @@ def build_robot_model(description: str | Path | None, joints: tuple[str, ...] | 
     extra = [n for n in names if n not in wanted]
     if missing or extra:
         raise RobotModelError(f"{source}: its joints {list(names)} do not match the monitored joints {list(wanted)}"
-                              + (f" (missing {missing})" if missing else "") + (f" (not monitored {extra})" if extra
-                                                                                 else ""))
+                              + (f" (missing {missing})" if missing else "")
+                              + (f" (not monitored {extra})" if extra else ""))
     if any(full.joints[i].nv != 1 for i in range(1, full.njoints)):
         raise RobotModelError(f"{source}: every monitored joint must be a 1-DoF joint (revolute or prismatic)")
     _check_inertias(full, source)

@@ -105,7 +105,7 @@ class Scorer:
         self.predictions.setdefault(joint, []).append((stamp_ns, label))
 
     def truth_at(self, joint: str, stamp_ns: int) -> tuple[FaultLabel, int] | None:
-        """The truth at stamp_ns and when it began (None before the first truth)."""
+        """Return the truth at stamp_ns and when it began (None before the first truth)."""
         timeline = self.truth.get(joint, [])
         i = bisect_right([t for t, _ in timeline], stamp_ns) - 1
         return (timeline[i][1], timeline[i][0]) if i >= 0 else None

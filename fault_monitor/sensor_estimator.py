@@ -53,10 +53,12 @@ class EstimatorConfig:
 
 @dataclass
 class SensorEstimates:
-    """(T, J) per sample: offset (rad) and kappa estimates of every joint's sensor, with standard
-    errors, and each single-fault hypothesis's signed z-score (offset_single, gain_single: the fit
+    """(T, J) per sample: offset (rad) and kappa estimates of every joint's sensor, with standard errors.
+
+    Also each single-fault hypothesis's signed z-score (offset_single, gain_single: the fit
     with that one parameter alone, whose square is the hypothesis's likelihood-ratio statistic:
-    the largest one names the joint, where the joint fit can split a fault between neighbours)."""
+    the largest one names the joint, where the joint fit can split a fault between neighbours).
+    """
 
     offset: np.ndarray
     offset_std: np.ndarray

@@ -8,7 +8,7 @@ import numpy as np
 
 
 def percentile(values: Iterable[float], q: float) -> float:
-    """The q-th percentile of `values` (NaN when there are none)."""
+    """Return the q-th percentile of `values` (NaN when there are none)."""
     data = np.asarray(list(values), dtype=np.float64)
     data = data[np.isfinite(data)]
     return float(np.percentile(data, q)) if data.size else float("nan")

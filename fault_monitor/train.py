@@ -42,7 +42,7 @@ CALIBRATION_EPISODES = 24
 
 def calibrate_residual_noise(dataset: Dataset, config: ResidualConfig = ResidualConfig(),
                              episodes: int = CALIBRATION_EPISODES) -> ResidualConfig:
-    """The median, over healthy training episodes, of each joint's r_m standard deviation."""
+    """Calibrate the residual noise: the median, over healthy training episodes, of each joint's r_m std."""
     names = tuple(dataset.header.get("joint_names", ()))
     healthy = [r for r in dataset.records if r.spec.get("label") == "F10" and r.split in ("train", None)][:episodes]
     if not healthy:
@@ -59,8 +59,10 @@ def calibrate_residual_noise(dataset: Dataset, config: ResidualConfig = Residual
 
 def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
                             episodes: int = CALIBRATION_EPISODES) -> ObservabilityConfig:
-    """Per joint, the 99th percentile of |window-mean z-score| of the offset and gain estimates on
-    healthy training episodes: what a healthy arm shows beyond white noise (observability.py)."""
+    """Calibrate, per joint, the 99th percentile of |window-mean z-score| of the offset and gain estimates.
+
+    On healthy training episodes: what a healthy arm shows beyond white noise (observability.py).
+    """
     config = ObservabilityConfig()
     if spec.kind != "residual":
         return config

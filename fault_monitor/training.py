@@ -1,5 +1,7 @@
-"""Training loop shared by every torch classifier: Adam, per-epoch exponential LR decay,
-L2 regularisation, early stopping on the validation split, fixed seeds, CPU only.
+"""Training loop shared by every torch classifier.
+
+Adam, per-epoch exponential LR decay, L2 regularisation, early stopping on the validation
+split, fixed seeds, CPU only.
 
 Each epoch draws a class-balanced sample of the training windows (at most
 `max_per_class` per class, fresh every epoch): healthy windows outnumber each fault by
@@ -57,7 +59,7 @@ def seed_everything(seed: int) -> None:
 
 
 def balanced_epoch(labels: np.ndarray, max_per_class: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of one epoch: up to max_per_class windows of every class, shuffled."""
+    """Return the indices of one epoch: up to max_per_class windows of every class, shuffled."""
     picks = []
     for c in range(NUM_CLASSES):
         idx = np.flatnonzero(labels == c)
@@ -147,7 +149,8 @@ def normalisation(train: WindowSet, sample: int = 4000, seed: int = 0, robust: b
     """Per-channel centre and scale over a random sample of training windows.
 
     robust: median and 1.4826 x median absolute deviation (the std of a normal), which
-    measures the signal in units of its ordinary spread; mean and std otherwise."""
+    measures the signal in units of its ordinary spread; mean and std otherwise.
+    """
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(train), min(sample, len(train)), replace=False)
     x = train.batch(idx).transpose(1, 0, 2).reshape(train.channels, -1)

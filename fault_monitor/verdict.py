@@ -79,6 +79,6 @@ class JointVerdict:
 
 
 def sensor_only_text(label: FaultLabel) -> str:
-    """What can and cannot be said without /joint_commands."""
+    """Return what can and cannot be said without /joint_commands."""
     side = "sensor healthy" if label.sensor is FaultKind.HEALTHY else f"sensor {label.sensor.value}"
     return f"{side}; actuator not assessed (no /joint_commands)"

@@ -104,8 +104,11 @@ def _label_runs(labels: np.ndarray) -> np.ndarray:
 
 
 def episode_robot(record: EpisodeRecord, arrays: dict[str, np.ndarray], joint_names: tuple[str, ...]):
-    """The episode's robot model as its monitor knows it: the payload the controller was told,
-    and the arm's identified dynamics when the dataset carries them."""
+    """Return the episode's robot model as its monitor knows it.
+
+    The payload the controller was told, and the arm's identified dynamics when the dataset
+    carries them.
+    """
     robot = build_robot_model(None, joint_names, RobotParameters(payload_kg=float(record.spec.get("payload_kg", 0.0))))
     if "calibration" in arrays:
         robot = calibrated(robot, Calibration.from_array(arrays["calibration"], joint_names,
@@ -116,8 +119,8 @@ def episode_robot(record: EpisodeRecord, arrays: dict[str, np.ndarray], joint_na
 def episode_signals(record: EpisodeRecord, arrays: dict[str, np.ndarray], spec: InputSpec,
                     joint_names: tuple[str, ...]) -> np.ndarray:
     """(J, C, T) per-joint signals of one episode, through the monitor's own stages."""
-    streams = {name: arrays[name].T.astype(np.float64) for name in ("q_sensor", "v_sensor", "q_ref", "tau_meas",
-                                                                  "tau_cmd")}
+    streams = {name: arrays[name].T.astype(np.float64)
+               for name in ("q_sensor", "v_sensor", "q_ref", "tau_meas", "tau_cmd")}
     if spec.kind == "residual":
         robot = episode_robot(record, arrays, joint_names)
         block = ResidualFilter(robot, spec.residual).process(arrays["q_sensor"], arrays["v_sensor"],
@@ -166,6 +169,27 @@ def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_
     wanted = [i for i, r in enumerate(dataset.records) if episodes is None or r.episode_id in set(episodes)]
     signals = _all_signals(dataset, spec, wanted, workers)
     first = WARM_UP_SAMPLES if spec.kind == "residual" else 0
+    rows, cat = _cut_windows(dataset, signals, wanted, window, hop, first, min_label_fraction)
+    n = cat["stream"].shape[0]
+    ws = WindowSet(_stacked(rows), cat["stream"], cat["start"], cat["truth"], cat["truth"].copy(),
+                   np.zeros((n, len(HIDDEN_MODES)), dtype=bool), np.ones(n, dtype=bool), cat["episode"], cat["joint"],
+                   cat["split"], cat["age"], cat["sizes"], window, spec,
+                   {"protocol": dataset.protocol, "hop": hop, "min_label_fraction": min_label_fraction})
+    if dataset.protocol == "paper":
+        _paper_split(ws, split_seed)
+    else:
+        ws.info["split"] = "by episode (dataset split)"
+    if command_dropout > 0:
+        rng = np.random.default_rng(split_seed + 7)
+        ws.commands = ~((ws.split == SPLIT_CODES["train"]) & (rng.random(n) < command_dropout))
+        ws.info["command_dropout"] = command_dropout
+    assign_visibility(ws, observability)
+    return ws
+
+
+def _cut_windows(dataset: Dataset, signals: dict[int, np.ndarray], wanted: list[int], window: int, hop: int,
+                 first: int, min_label_fraction: float) -> tuple[list[np.ndarray], dict[str, np.ndarray]]:
+    """Cut the windows of the wanted episodes: their signals (one row each) and the per-window columns."""
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("stream", "start", "truth", "episode", "joint", "split",
                                                           "age", "sizes")}
     rows = []
@@ -194,26 +218,16 @@ def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_
             parts["sizes"].append(np.where(fault[:, None], fault_sizes(record.spec, j), 0.0).astype(np.float32))
     if not rows:
         raise ValueError(f"{dataset.root}: no complete window of {window} samples")
+    return rows, {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def _stacked(rows: list[np.ndarray]) -> np.ndarray:
+    """(E, J, C, T) float32: the episodes' signals, zero-padded to the longest."""
     length = max(s.shape[-1] for s in rows)
     stacked = np.zeros((len(rows), *rows[0].shape[:2], length), dtype=np.float32)
     for i, s in enumerate(rows):
         stacked[i, ..., : s.shape[-1]] = s
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
-    n = cat["stream"].shape[0]
-    ws = WindowSet(stacked, cat["stream"], cat["start"], cat["truth"], cat["truth"].copy(),
-                   np.zeros((n, len(HIDDEN_MODES)), dtype=bool), np.ones(n, dtype=bool), cat["episode"], cat["joint"],
-                   cat["split"], cat["age"], cat["sizes"], window, spec,
-                   {"protocol": dataset.protocol, "hop": hop, "min_label_fraction": min_label_fraction})
-    if dataset.protocol == "paper":
-        _paper_split(ws, split_seed)
-    else:
-        ws.info["split"] = "by episode (dataset split)"
-    if command_dropout > 0:
-        rng = np.random.default_rng(split_seed + 7)
-        ws.commands = ~((ws.split == SPLIT_CODES["train"]) & (rng.random(n) < command_dropout))
-        ws.info["command_dropout"] = command_dropout
-    assign_visibility(ws, observability)
-    return ws
+    return stacked
 
 
 def _paper_split(ws: WindowSet, split_seed: int) -> None:

@@ -39,11 +39,11 @@ def calibration_segments(spec: EpisodeSpec, integrator: str) -> list[tuple[np.nd
 
 
 def calibrate_episode(spec: EpisodeSpec, integrator: str) -> Calibration:
-    """The identified dynamics of the episode's plant, as the monitor would know them."""
+    """Identify the dynamics of the episode's plant, as the monitor would know them."""
     nominal = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=spec.payload_kg))
     return identify(nominal, calibration_segments(spec, integrator), source=f"episode {spec.episode_id}")
 
 
 def calibration_array(calibration: Calibration) -> np.ndarray:
-    """The dataset's flat layout: inertial parameters, friction, armature."""
+    """Flatten a calibration into the dataset's layout: inertial parameters, friction, armature."""
     return np.concatenate([calibration.inertial, calibration.friction, calibration.armature])

@@ -74,7 +74,7 @@ def actuator_kind(fault: JointFault) -> FaultKind:
 
 
 def label_of(fault: JointFault) -> FaultLabel:
-    """The F-label a set of fault parameters belongs to (raises if F1..F10 has none)."""
+    """Return the F-label a set of fault parameters belongs to (raises if F1..F10 has none)."""
     return label_for_kinds(sensor_kind(fault), actuator_kind(fault))
 
 
@@ -120,7 +120,7 @@ def sample_fault(label: FaultLabel | str, torque_limit: float, rng: np.random.Ge
 
 
 def nominal_fault(label: FaultLabel | str, torque_limit: float) -> JointFault:
-    """The fixed severity of the paper protocol's table."""
+    """Return the fault of `label` at the fixed severity of the paper protocol's table."""
     label = get_label(label) if isinstance(label, str) else label
     nominal = {
         SENSOR_GAIN_RANGE: NOMINAL_SENSOR_GAIN,
@@ -132,7 +132,7 @@ def nominal_fault(label: FaultLabel | str, torque_limit: float) -> JointFault:
 
 
 def fault_for(label: FaultLabel | str, torque_limit: float, **overrides: float) -> JointFault:
-    """The nominal fault of `label` with some parameters overridden (schedules, parameters)."""
+    """Return the nominal fault of `label` with some parameters overridden (schedules, parameters)."""
     base = nominal_fault(label, torque_limit)
     fault = JointFault(**(base.to_dict() | overrides))
     validate(fault)
@@ -167,15 +167,17 @@ class FaultState:
         self.class_ids[joint] = fault.label.class_id
 
     def sensor_output(self, q: np.ndarray, noise: np.ndarray, resolution: float) -> np.ndarray:
-        """What the position sensors read: y = lambda (q + n) + f_b, quantised to the encoder's
-        resolution (a frozen sensor, lambda = 0, reads its last value f_b)."""
+        """Return what the position sensors read: y = lambda (q + n) + f_b, quantised to the encoder's resolution.
+
+        A frozen sensor, lambda = 0, reads its last value f_b.
+        """
         return np.rint((self.sensor_gain * (q + noise) + self.sensor_offset) / resolution) * resolution
 
     def sensor_velocity(self, v: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """The velocity estimate, the derivative of the same faulty sensor: lambda (v + n)."""
+        """Return the velocity estimate, the derivative of the same faulty sensor: lambda (v + n)."""
         return self.sensor_gain * (v + noise)
 
     def actuator_output(self, tau_cmd: np.ndarray, torque_limit: np.ndarray) -> np.ndarray:
-        """The torque the joints receive: rho tau_cmd + f_a, saturated at the drive's limit."""
+        """Return the torque the joints receive: rho tau_cmd + f_a, saturated at the drive's limit."""
         tau = self.actuator_gain * tau_cmd + self.actuator_offset
         return np.minimum(np.maximum(tau, -torque_limit, out=tau), torque_limit, out=tau)

@@ -41,8 +41,10 @@ from sim_joint.simulator import STREAMS, ArmSimulator
 
 
 def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = False) -> dict:
-    """Run one episode; returns every stream (n, 6), `label`, and with `calibration` the
-    identified dynamics of its plant."""
+    """Run one episode.
+
+    Returns every stream (n, 6), `label`, and with `calibration` the identified dynamics of its plant.
+    """
     sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
     out = sim.run(spec.num_samples)
     arrays = {name: out[name] for name in STREAMS} | {"label": out.label}
@@ -68,7 +70,8 @@ def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = Non
 
     limit keeps only the first `limit` episodes of the protocol (quick checks); mismatch_max
     and mismatch_fixed: plant-versus-model mismatch (module doc); integrator: see
-    sim_joint/integrator.py (euler_0.1ms reproduces datasets made before rk4_1ms)."""
+    sim_joint/integrator.py (euler_0.1ms reproduces datasets made before rk4_1ms).
+    """
     check_integrator(integrator)
     specs = episodes_for(protocol, seed, num_episodes, mismatch_max, mismatch_fixed)[:limit]
     mismatch = ({"mode": "fixed", "magnitude": mismatch_fixed} if mismatch_fixed is not None

@@ -35,9 +35,11 @@ def truth_message(names: list[str], faults: FaultState, since_ns: list[int], rob
 
 
 class TruthTracker:
-    """sim_joint's /fault_truth rule, shared by the live node and generate_bags: a message
-    whenever a joint's label changes (its `since` becomes that stamp) and every `period`
-    samples; `force` also sends one (a new severity of the same label)."""
+    """sim_joint's /fault_truth rule, shared by the live node and generate_bags.
+
+    A message whenever a joint's label changes (its `since` becomes that stamp) and every `period`
+    samples; `force` also sends one (a new severity of the same label).
+    """
 
     def __init__(self, names: list[str], robot: str, period_samples: int, epoch_ns: int = 0) -> None:
         self.names = names

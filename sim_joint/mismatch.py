@@ -53,15 +53,17 @@ class ModelMismatch:
         return self.magnitude > 0.0
 
     def draws(self) -> dict[str, np.ndarray]:
-        """The u in [-1, 1] of every perturbed quantity, fixed by the seed alone (the magnitude
-        scales them: the same seed at 5 % and 10 % perturbs in the same directions)."""
+        """Return the u in [-1, 1] of every perturbed quantity, fixed by the seed alone.
+
+        The magnitude scales them: the same seed at 5 % and 10 % perturbs in the same directions.
+        """
         rng = np.random.default_rng([int(self.seed), _STREAM_TAG])
         return {"mass": rng.uniform(-1, 1, NUM_JOINTS), "com": rng.uniform(-1, 1, (NUM_JOINTS, 3)),
                 "inertia": rng.uniform(-1, 1, NUM_JOINTS), "friction": rng.uniform(-1, 1, NUM_JOINTS),
                 "armature": rng.uniform(-1, 1, NUM_JOINTS), "payload": rng.uniform(-1, 1, 1)}
 
     def plant_payload(self, estimate_kg: float) -> float:
-        """The payload the plant really carries when the controller is told `estimate_kg`."""
+        """Return the payload the plant really carries when the controller is told `estimate_kg`."""
         if not self.active:
             return estimate_kg
         factor = 1.0 + float(self.draws()["payload"][0]) * self.magnitude
@@ -80,7 +82,7 @@ def link_lengths(model: pin.Model) -> np.ndarray:
 
 
 def plant_robot(mismatch: ModelMismatch, payload_estimate_kg: float) -> Robot:
-    """The perturbed arm carrying its true payload (the nominal arm when magnitude is 0)."""
+    """Build the perturbed arm carrying its true payload (the nominal arm when magnitude is 0)."""
     if not mismatch.active:
         return load_robot(payload_estimate_kg)
     m, u = mismatch.magnitude, mismatch.draws()

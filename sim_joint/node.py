@@ -146,7 +146,7 @@ class SimJointNode(Node):
         return changed
 
     def _run(self) -> None:
-        """The simulation thread: if it dies, the node stops (exit status 1) instead of serving nothing."""
+        """Run the simulation thread: if it dies, the node stops (exit status 1) instead of serving nothing."""
         try:
             self._simulate()
         except Exception as exc:  # noqa: BLE001 - any failure ends the stream; say why and stop
@@ -196,7 +196,7 @@ class SimJointNode(Node):
 
 
 def samples(seconds: object) -> int:
-    """Simulated seconds as a count of 1 ms samples."""
+    """Convert simulated seconds to a count of 1 ms samples."""
     return int(round(float(seconds) * 1000))  # type: ignore[arg-type]
 
 

@@ -162,8 +162,10 @@ def _mismatch_magnitudes(seed: int, num_episodes: int, mismatch_max: float,
 
 def generalization_episodes(seed: int, num_episodes: int, mismatch_max: float = 0.0,
                             mismatch_fixed: float | None = None) -> list[EpisodeSpec]:
-    """num_episodes random episodes, labels balanced F1..F10, split by episode; optionally
-    with plant-versus-model mismatch (module doc)."""
+    """Draw num_episodes random episodes, labels balanced F1..F10, split by episode.
+
+    Optionally with plant-versus-model mismatch (module doc).
+    """
     if num_episodes < 1:
         raise ValueError("num_episodes must be >= 1")
     mismatches = _mismatch_magnitudes(seed, num_episodes, mismatch_max, mismatch_fixed)

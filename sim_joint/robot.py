@@ -37,8 +37,10 @@ URDF_PATH = "models/aubo_i3.urdf"
 
 @dataclass
 class Robot:
-    """A Pinocchio model of the arm (reflected rotor inertia in model.armature), its viscous
-    friction, and the limits the simulator enforces."""
+    """A Pinocchio model of the arm, its viscous friction, and the limits the simulator enforces.
+
+    The reflected rotor inertia is in model.armature.
+    """
 
     model: pin.Model
     position_limit: np.ndarray

@@ -37,7 +37,7 @@ def torque_limit_of(joint: int) -> float:
 
 
 def make_fault(label_text: str, joint: int, overrides: dict[str, float], where: str) -> JointFault:
-    """JointFault for a label with optional parameter overrides; ScheduleError names `where`."""
+    """Return the JointFault for a label with optional parameter overrides; ScheduleError names `where`."""
     if label_text.strip().lower() in {w.lower() for w in CLEAR_WORDS}:
         if overrides:
             raise ScheduleError(f"{where}: a clear/F10 entry takes no fault parameters, got {sorted(overrides)}")
@@ -95,7 +95,7 @@ def parse_schedule(data: object, source: str = "schedule") -> list[ScheduledFaul
 
 
 def read_yaml(path: str | Path, what: str, error: type[ValueError]) -> object:
-    """A YAML file's document; `error` with a one-line message naming the file otherwise."""
+    """Load a YAML file's document; raise `error` with a one-line message naming the file otherwise."""
     path = Path(path)
     try:
         text = path.read_text()

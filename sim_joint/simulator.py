@@ -46,9 +46,11 @@ CHUNK = 10_000                     # samples whose reference and noise are prepa
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Measurement noise. Defaults: a 19-bit encoder with 10 urad of noise, 1 mrad/s on the
-    velocity estimate, and joint torque sensors with 0.05 N m (large joints) and 0.02 N m
-    (wrists) standard deviation. `scale` multiplies every standard deviation."""
+    """Measurement noise; `scale` multiplies every standard deviation.
+
+    Defaults: a 19-bit encoder with 10 urad of noise, 1 mrad/s on the velocity estimate, and joint torque
+    sensors with 0.05 N m (large joints) and 0.02 N m (wrists) standard deviation.
+    """
 
     position_std: float = 1e-5
     velocity_std: float = 1e-3
@@ -79,8 +81,11 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
-    """One simulated arm. payload_kg is what the controller is told (the plant carries it too
-    unless `mismatch` makes the plant differ from the controller's model)."""
+    """One simulated arm.
+
+    payload_kg is what the controller is told (the plant carries it too unless `mismatch` makes the plant
+    differ from the controller's model).
+    """
 
     trajectory: SineTrajectory = field(default_factory=SineTrajectory)
     payload_kg: float = 0.0

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -34,7 +35,7 @@ def executable(name: str) -> str:
 
 @pytest.fixture
 def ros_domain():
-    """A ROS domain id no other concurrent run uses; released after the test."""
+    """Provide a ROS domain id no other concurrent run uses; released after the test."""
     domain = claim_domain_id()
     yield domain
     release_domain_id(domain)
@@ -48,7 +49,7 @@ def ros_env(ros_domain) -> dict[str, str]:
 
 @pytest.fixture
 def rclpy_context(ros_domain):
-    """An initialised rclpy context in this test's domain (in-process nodes)."""
+    """Provide an initialised rclpy context in this test's domain (in-process nodes)."""
     import rclpy
     from rclpy.context import Context
 
@@ -56,6 +57,29 @@ def rclpy_context(ros_domain):
     rclpy.init(context=context, domain_id=ros_domain)
     yield context
     rclpy.try_shutdown(context=context)
+
+
+class Spinner:
+    """A single-threaded executor of `context` spinning `nodes` in a thread of its own until close()."""
+
+    def __init__(self, context, *nodes, timeout_s: float = 0.02) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self.timeout_s = timeout_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=self.timeout_s)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 class Processes:

@@ -1,15 +1,44 @@
-"""Raw HTTP and WebSocket bytes for the dashboards' tests.
+"""Raw HTTP and WebSocket bytes for the dashboards' tests, and what they watch the servers with.
 
 The requests a browser, a rebinding page or a broken client would send, over real sockets
-to the real servers on 127.0.0.1.
+to the real servers on 127.0.0.1; a logger that keeps the servers' lines; polling for counters.
 """
 
 from __future__ import annotations
 
 import base64
+import logging
 import os
 import socket
 import struct
+import time
+
+from conftest import wait_for
+
+
+class Lines(logging.Handler):
+    """The messages logged through it, in order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(record.getMessage())
+
+
+def recorded_logger(name: str) -> tuple[logging.Logger, Lines]:
+    """Return a logger of its own (a unique name under `name`, not propagated) and the Lines it records."""
+    log = logging.getLogger(f"{name}.{time.monotonic_ns()}")
+    log.propagate = False
+    lines = Lines()
+    log.addHandler(lines)
+    return log, lines
+
+
+def wait_until(predicate, timeout: float = 5.0) -> bool:
+    """Poll `predicate` every 20 ms for up to `timeout` seconds; True once it holds."""
+    return wait_for(predicate, timeout, interval=0.02)
 
 
 def upgrade_request(port: int, path: str = "/", host: str | None = None, origin: str | None = None,

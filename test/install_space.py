@@ -27,7 +27,7 @@ _built: dict[str, object] = {}
 
 
 def copy_sources(destination: Path) -> Path:
-    """The files a build reads, copied without caches."""
+    """Copy the files a build reads, without caches."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     destination.mkdir(parents=True, exist_ok=True)
     for name in SOURCES:
@@ -40,8 +40,10 @@ def copy_sources(destination: Path) -> Path:
 
 
 def isolated(import_dirs: list[str], *command: str) -> list[str]:
-    """A command that runs `command` (a Python file and its arguments) with only `import_dirs` and
-    the venv's third-party packages importable."""
+    """Build a command that runs `command` (a Python file and its arguments) in isolation.
+
+    Only `import_dirs` and the venv's third-party packages are importable.
+    """
     return [str(VENV / "bin" / "python"), "-I", "-S", str(HERE / "isolated_python.py"), *import_dirs, "--",
             *command]
 
@@ -79,7 +81,7 @@ class InstallSpace:
         return self.prefix / "lib" / PYTHON_DIR / "site-packages"
 
     def environment(self, base: dict[str, str]) -> dict[str, str]:
-        """`base` after sourcing install/setup.sh, with the venv's ROS (where ROS lives here) behind it."""
+        """Return `base` after sourcing install/setup.sh, with the venv's ROS (where ROS lives here) behind it."""
         base = dict(base, AMENT_PREFIX_PATH=str(VENV))
         base.pop("PYTHONPATH", None)
         dump = subprocess.run(["bash", "-c", f". {self.root}/setup.sh && env -0"], env=base, capture_output=True,
@@ -96,7 +98,7 @@ class InstallSpace:
 
 
 def colcon_install(tmp_path_factory) -> InstallSpace:
-    """colcon build of a copy of the sources, without --symlink-install; built once per session."""
+    """Build a copy of the sources with colcon, without --symlink-install; built once per session."""
     if "colcon" not in _built:
         ws = tmp_path_factory.mktemp("colcon_ws")
         copy_sources(ws / "src" / PACKAGE)
@@ -118,12 +120,12 @@ class WheelInstall:
         return self.prefix / "lib" / PYTHON_DIR / "site-packages"
 
     def environment(self, base: dict[str, str]) -> dict[str, str]:
-        """`base` with the prefix in front of the venv's ROS on AMENT_PREFIX_PATH, as a ROS user sets it."""
+        """Return `base` with the prefix in front of the venv's ROS on AMENT_PREFIX_PATH, as a ROS user sets it."""
         return dict(base, AMENT_PREFIX_PATH=f"{self.prefix}:{VENV}")
 
 
 def wheel_install(tmp_path_factory) -> WheelInstall:
-    """A wheel built from a copy of the sources, installed with pip into a fresh prefix; built once."""
+    """Build a wheel from a copy of the sources and install it with pip into a fresh prefix; built once."""
     if "wheel" not in _built:
         base = tmp_path_factory.mktemp("wheel")
         src = copy_sources(base / "src")

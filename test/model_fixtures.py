@@ -17,7 +17,7 @@ from sim_joint.robot import JOINT_NAMES
 
 def write_untrained_model(path: Path, window: int = 256, kind: str = "residual", context: bool = True,
                           seed: int = 0) -> Path:
-    """A randomly initialised DCNN saved exactly like a trained one (kind: residual, fused, two_channel)."""
+    """Save a randomly initialised DCNN exactly like a trained one (kind: residual, fused, two_channel)."""
     torch.manual_seed(seed)
     spec = InputSpec(kind=kind, context=context, fusion=Fusion(mode=kind if kind != "residual" else "two_channel"))
     model = DCNN(window, spec.channels)
@@ -28,12 +28,12 @@ def write_untrained_model(path: Path, window: int = 256, kind: str = "residual",
 
 
 def trained_model() -> Path | None:
-    """The model under test: $FAULT_MONITOR_TEST_MODEL (a candidate), else the shipped one, if it exists."""
+    """Return the model under test: $FAULT_MONITOR_TEST_MODEL (a candidate), else the shipped one, if it exists."""
     path = Path(os.environ.get("FAULT_MONITOR_TEST_MODEL") or default_model_path())
     return path if path.is_file() else None
 
 
 def monitor_model(tmp_path: Path) -> str:
-    """A trained model when there is one; otherwise an untrained one (enough where labels are not judged)."""
+    """Return a trained model when there is one; otherwise an untrained one (enough where labels are not judged)."""
     model = trained_model()
     return str(model) if model is not None else str(write_untrained_model(tmp_path / "untrained.pt"))

@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from rosbags.highlevel import AnyReader
 
 from fault_monitor.bag import BagWriter, open_bag
 from fault_monitor.labels import HEALTHY
@@ -21,7 +22,7 @@ def write_bag(path: Path, streams, n: int = 2000, names=JOINT_NAMES, states: str
               commands: str = "/joint_commands", with_commands: bool = True, chunk_s: float = 0.2,
               period_ns: int = MS, truth: bool = False, effort_scale: float = 1.0,
               custom_data: dict[str, str] | None = None) -> Path:
-    """n samples of `streams` (an ArmSimulator run) stamped T0 + k * period_ns; log time = stamp."""
+    """Write n samples of `streams` (an ArmSimulator run) stamped T0 + k * period_ns; log time = stamp."""
     with BagWriter(path, chunk_duration_s=chunk_s, custom_data=custom_data) as bag:
         for k in range(n):
             stamp = T0 + k * period_ns
@@ -49,8 +50,29 @@ def copy_bag(source: Path, target: Path, keep: Callable = lambda m: True, edit: 
     return target
 
 
+def replay_in_process(capsys) -> Callable:
+    """Return a call of replay's main() in this process on its arguments: (exit status, stdout, stderr)."""
+    from fault_monitor.replay import main
+
+    def call(*args):
+        capsys.readouterr()
+        code = main([str(a) for a in args])
+        out = capsys.readouterr()
+        return code, out.out, out.err
+    return call
+
+
+def rosbags_messages(path: Path) -> dict[str, list[tuple[int, object]]]:
+    """Read a bag with rosbags (an independent reader): per topic, (log time, message) in order."""
+    out: dict[str, list] = {}
+    with AnyReader([path]) as reader:
+        for connection, timestamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((timestamp, reader.deserialize(raw, connection.msgtype)))
+    return out
+
+
 def restamp(data: bytes, stamp_ns: int) -> bytes:
-    """The CDR bytes of a JointState with header.stamp replaced (little-endian CDR)."""
+    """Return the CDR bytes of a JointState with header.stamp replaced (little-endian CDR)."""
     raw = bytearray(data)
     raw[4:8] = int(stamp_ns // 1_000_000_000).to_bytes(4, "little", signed=True)
     raw[8:12] = int(stamp_ns % 1_000_000_000).to_bytes(4, "little")

@@ -13,6 +13,7 @@ import yaml
 os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(__file__).resolve().parent.parent / ".venv"))
 
 from model_fixtures import write_untrained_model  # noqa: E402
+from replay_bags import replay_in_process  # noqa: E402
 
 from fault_monitor.bag import BagError, open_bag, read_bag, samples  # noqa: E402
 from fault_monitor.labels import HEALTHY  # noqa: E402
@@ -76,26 +77,18 @@ def bags(tmp_path_factory, messages) -> dict[str, Path]:
         "db3": db3,
         "ros1": samples.write_ros1(root / "run.bag", messages),
         "ros1 bz2": samples.write_ros1(root / "run_bz2.bag", messages, compression="bz2"),
-        "sqlite3 directory, file compression": samples.write_rosbags_directory(root / "sq_file", messages,
-                                                                                compression="file"),
-        "sqlite3 directory, message compression": samples.write_rosbags_directory(root / "sq_msg", messages,
-                                                                                   compression="message"),
+        "sqlite3 directory, file compression":
+            samples.write_rosbags_directory(root / "sq_file", messages, compression="file"),
+        "sqlite3 directory, message compression":
+            samples.write_rosbags_directory(root / "sq_msg", messages, compression="message"),
     }
 
 
 @pytest.fixture
 def run(capsys, tmp_path, monkeypatch):
     """replay's main() in this process, in a scratch directory: (exit status, stdout, stderr)."""
-    from fault_monitor.replay import main
-
     monkeypatch.chdir(tmp_path)  # whatever replay writes by default lands there
-
-    def call(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out = capsys.readouterr()
-        return code, out.out, out.err
-    return call
+    return replay_in_process(capsys)
 
 
 def _stored(messages) -> list[tuple]:
@@ -184,7 +177,8 @@ def test_no_warning_when_the_definitions_match_field_for_field(tmp_path, message
             samples.write_mcap_library(tmp_path / "installed_text.mcap", messages[:200], definitions="installed"),
             samples.write_rosbags_directory(tmp_path / "rosbags_mcap", messages[:200], storage="mcap"),
             _single_schema_bag(tmp_path / "by_hand.mcap", messages, _joint_state_definition()),
-            _single_schema_bag(tmp_path / "idl.mcap", messages, _installed_idl("sensor_msgs/msg/JointState"), "ros2idl")]
+            _single_schema_bag(tmp_path / "idl.mcap", messages, _installed_idl("sensor_msgs/msg/JointState"),
+                               "ros2idl")]
     with open_bag(bags[0]) as reader:  # the false warning's cause: another writer's text for the same fields
         assert reader._schemas[1][2].decode() != message_definition("sensor_msgs/msg/JointState")
     for bag in bags:
@@ -207,7 +201,8 @@ def test_a_really_different_definition_still_warns(tmp_path, messages, swap, whe
 
 
 def test_a_different_nested_definition_warns_naming_the_nested_type(tmp_path, messages):
-    text = _joint_state_definition().replace("builtin_interfaces/Time stamp\n", "builtin_interfaces/Time stamp\nuint32 seq\n")
+    text = _joint_state_definition().replace("builtin_interfaces/Time stamp\n",
+                                             "builtin_interfaces/Time stamp\nuint32 seq\n")
     _, report = read_bag(_single_schema_bag(tmp_path / "nested.mcap", messages, text))
     assert len(report.warnings) == 1 and "std_msgs/msg/Header field 2: 'uint32 seq' in the bag" in report.warnings[0]
 

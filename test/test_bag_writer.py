@@ -20,10 +20,12 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from replay_bags import rosbags_messages  # noqa: E402
+
 from fault_monitor.bag import BagError, BagWriter  # noqa: E402
 from fault_monitor.bag import cdr, rosbag2  # noqa: E402
 from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message, status_values  # noqa: E402
-from fault_monitor.ros.stamps import level_int
+from fault_monitor.ros.stamps import level_int  # noqa: E402
 from fault_monitor.labels import HEALTHY, get_label  # noqa: E402
 from fault_monitor.ros.msg_types import SEPARATOR, message_definition  # noqa: E402
 from sim_joint.messages import joint_state  # noqa: E402
@@ -65,17 +67,9 @@ def bag_path(tmp_path) -> Path:
     return path
 
 
-def _rosbags_messages(path: Path) -> dict[str, list[tuple[int, object]]]:
-    out: dict[str, list] = {}
-    with AnyReader([path]) as reader:
-        for connection, timestamp, raw in reader.messages():
-            out.setdefault(connection.topic, []).append((timestamp, reader.deserialize(raw, connection.msgtype)))
-    return out
-
-
 def test_rosbags_reads_back_identical_field_values(bag_path):
     states = _joint_states(300)
-    got = _rosbags_messages(bag_path)
+    got = rosbags_messages(bag_path)
     assert {t: len(v) for t, v in got.items()} == {"/joint_states": 300, "/joint_commands": 300, "/fault_truth": 3}
     for topic in ("/joint_states", "/joint_commands"):
         for (timestamp, m), sent in zip(got[topic], states):
@@ -202,7 +196,7 @@ def test_empty_arrays_bag_readable_by_strict_reader(tmp_path):
     with BagWriter(path) as bag:
         for k in range(5):
             bag.write("/joint_states", JointState(name=["a"], position=[float(k)]), T0 + k)
-    got = _rosbags_messages(path)["/joint_states"]
+    got = rosbags_messages(path)["/joint_states"]
     assert [list(m.position) for _, m in got] == [[float(k)] for k in range(5)]
     assert all(len(m.effort) == 0 for _, m in got)
 
@@ -263,7 +257,7 @@ def test_bad_topics_and_times(tmp_path):
     with pytest.raises(BagError, match="closed"):
         bag.write("/joint_states", msg, T0)
     # what was accepted before the errors is a complete bag
-    got = _rosbags_messages(tmp_path / "x.mcap")
+    got = rosbags_messages(tmp_path / "x.mcap")
     assert list(got) == ["/joint_states"] and len(got["/joint_states"]) == 1
 
 
@@ -274,7 +268,7 @@ def test_exception_inside_with_still_leaves_a_complete_bag(tmp_path):
             for k, msg in enumerate(_joint_states(10)):
                 bag.write("/joint_states", msg, T0 + k)
             raise RuntimeError("caller failed")
-    assert len(_rosbags_messages(path)["/joint_states"]) == 10
+    assert len(rosbags_messages(path)["/joint_states"]) == 10
 
 
 def test_replay_offer_follows_the_recorded_offers(bag_path):

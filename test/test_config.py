@@ -41,7 +41,8 @@ def test_parameter_doc_lists_every_parameter_with_its_description():
 def test_sim_joint_accepts_its_params_file(ros_env):
     from conftest import executable
 
-    result = subprocess.run([executable("sim_joint"), "--ros-args", "--params-file", str(REPO / "config/sim_joint.yaml"),
+    params = str(REPO / "config/sim_joint.yaml")
+    result = subprocess.run([executable("sim_joint"), "--ros-args", "--params-file", params,
                              "-p", "duration:=0.2", "-p", "speed:=2.0"], env=ros_env, capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stderr

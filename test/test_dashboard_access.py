@@ -7,14 +7,14 @@ DNS-rebinding page, a cross-site page, a port scanner or a broken client would s
 
 import asyncio
 import http
-import logging
 import socket
 import time
 
 import pytest
 import websockets
 
-from dashboard_wire import body_of, client_frame, exchange, get_request, status_code, upgrade_request
+from dashboard_wire import (body_of, client_frame, exchange, get_request, recorded_logger, status_code,
+                            upgrade_request, wait_until)
 
 from fault_monitor.dashboards.access import VIEWER_ORIGINS, AccessPolicy, RequestHead, host_name
 from fault_monitor.dashboards.foxglove_server import FoxgloveServer
@@ -81,23 +81,6 @@ def test_request_heads_parse_and_name_their_subprotocols():
         assert RequestHead.parse(garbage) is None, garbage
 
 
-class Lines(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__()
-        self.lines: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.lines.append(record.getMessage())
-
-
-def recorded_logger(name: str) -> tuple[logging.Logger, Lines]:
-    log = logging.getLogger(f"{name}.{time.monotonic_ns()}")
-    log.propagate = False
-    lines = Lines()
-    log.addHandler(lines)
-    return log, lines
-
-
 def test_incidents_are_counted_each_and_logged_once_per_period():
     log, lines = recorded_logger("incidents")
     now = [100.0]
@@ -151,15 +134,6 @@ def door(request):
     opened = Door(request.param)
     yield opened
     opened.server.stop()
-
-
-def wait_until(predicate, timeout=5.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def test_a_dns_rebinding_page_is_refused_by_its_host_header(door):

@@ -2,12 +2,12 @@
 
 import asyncio
 import json
-import logging
 import socket
-import time
 
 import pytest
 import websockets
+
+from dashboard_wire import recorded_logger, wait_until
 
 from fault_monitor.dashboards.foxglove_client import FoxgloveClient
 from fault_monitor.dashboards.foxglove_server import FoxgloveServer
@@ -18,35 +18,14 @@ from fault_monitor.ros.msg_types import message_definition
 SCHEMA = "sensor_msgs/msg/JointState"
 
 
-class Recorded(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__()
-        self.lines: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.lines.append(record.getMessage())
-
-
 @pytest.fixture
 def server():
-    log = logging.getLogger(f"test_dashboard_server.{time.monotonic_ns()}")
-    log.propagate = False
-    recorded = Recorded()
-    log.addHandler(recorded)
+    log, recorded = recorded_logger("test_dashboard_server")
     srv = FoxgloveServer("test", 0, log)
     srv.start()
     srv.recorded = recorded
     yield srv
     srv.stop()
-
-
-def wait_until(predicate, timeout=5.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def test_both_subprotocols_get_the_same_channels_and_bytes_and_demand_follows(server):
@@ -140,8 +119,7 @@ def test_clients_numbering_subscriptions_differently_each_get_their_own_ids(serv
 
 
 def test_a_client_that_falls_behind_keeps_only_the_newest_message_of_each_topic():
-    log = logging.getLogger(f"test_dashboard_server.slow.{time.monotonic_ns()}")
-    log.propagate = False
+    log, _ = recorded_logger("test_dashboard_server.slow")
     server = FoxgloveServer("test", 0, log, serve_sdk=False, max_client_buffer=64 << 10)
     server.start()
     try:

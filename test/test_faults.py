@@ -61,7 +61,7 @@ def test_actuator_malfunction_rho_zero_delivers_no_torque():
     assert state.labels[0] is get_label("F7")
 
 
-@pytest.mark.parametrize("label", LABELS, ids=lambda l: l.code)
+@pytest.mark.parametrize("label", LABELS, ids=lambda label: label.code)
 def test_sampled_and_nominal_faults_carry_their_label_and_stay_in_range(label):
     rng = np.random.default_rng(0)
     for _ in range(50):

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from rosbags.highlevel import AnyReader
+from replay_bags import rosbags_messages
 
 from fault_monitor.bag import BagReader, read_bag
 from fault_monitor.ros.fault_label import labels_by_joint, status_values
@@ -41,14 +41,6 @@ def _expected_labels(scenario, t: float) -> dict[str, object]:
     return labels
 
 
-def _bag_messages(path: Path) -> dict[str, list[tuple[int, object]]]:
-    out: dict[str, list] = {}
-    with AnyReader([path]) as reader:
-        for connection, timestamp, raw in reader.messages():
-            out.setdefault(connection.topic, []).append((timestamp, reader.deserialize(raw, connection.msgtype)))
-    return out
-
-
 @pytest.fixture
 def scenario_file(tmp_path) -> Path:
     path = tmp_path / "scenarios" / "three_seconds.yaml"
@@ -62,7 +54,7 @@ def test_bag_holds_the_simulated_streams_and_the_schedule(scenario_file, tmp_pat
     assert main(["--out", str(out), "--workers", "1", str(scenario_file)]) == 0
     assert "three_seconds.mcap: 3 s" in capsys.readouterr().out
     scenario = load_scenario(scenario_file)
-    got = _bag_messages(out / "three_seconds.mcap")
+    got = rosbags_messages(out / "three_seconds.mcap")
     sim = ArmSimulator(scenario.sim_config(), schedule=list(scenario.schedule)).run(3000)
     for topic, fields in (("/joint_states", ("q_sensor", "v_sensor", "tau_meas")),
                           ("/joint_commands", ("q_ref", "qd_ref", "tau_cmd"))):

@@ -92,8 +92,9 @@ def test_a_calibration_for_other_joints_is_refused(nominal):
 def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_env):
     y, yd, tau = run(0.1, 400, 6.0)
     t0 = 1_700_000_000 * 10 ** 9
-    messages = [("/joint_states", joint_state(list(JOINT_NAMES), t0 + k * 10 ** 6, y[k], yd[k], tau[k]), t0 + k * 10 ** 6)
-                for k in range(len(y))]
+    stamps = [t0 + k * 10 ** 6 for k in range(len(y))]
+    messages = [("/joint_states", joint_state(list(JOINT_NAMES), stamp, y[k], yd[k], tau[k]), stamp)
+                for k, stamp in enumerate(stamps)]
     bag = write_ros1(tmp_path / "healthy.bag", messages)   # any format replay reads
     out = tmp_path / "arm.json"
     result = subprocess.run([executable("calibrate"), str(bag), "-o", str(out), "--payload", str(PAYLOAD)],
@@ -110,9 +111,10 @@ def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_en
 
 
 def test_calibrate_says_what_is_missing(tmp_path):
-    bag = write_ros1(tmp_path / "short.bag", [("/joint_states", joint_state(list(JOINT_NAMES), 10 ** 9 + k * 10 ** 6,
-                                                                          np.zeros(6), np.zeros(6), np.zeros(6)),
-                                               10 ** 9 + k * 10 ** 6) for k in range(50)])
+    stamps = [10 ** 9 + k * 10 ** 6 for k in range(50)]
+    bag = write_ros1(tmp_path / "short.bag", [
+        ("/joint_states", joint_state(list(JOINT_NAMES), stamp, np.zeros(6), np.zeros(6), np.zeros(6)), stamp)
+        for stamp in stamps])
     result = subprocess.run([executable("calibrate"), str(bag), "-o", str(tmp_path / "x.json")],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "no stretch of 1000 consecutive" in result.stderr

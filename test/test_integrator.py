@@ -85,7 +85,8 @@ def _class_statistics(root) -> dict[tuple[str, int], np.ndarray]:
 def datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("integrators")
     for integrator in ("rk4_1ms", "euler_0.1ms"):
-        generate("generalization", root / integrator, seed=3, num_episodes=20, progress=False, integrator=integrator)
+        generate("generalization", root / integrator, seed=3, num_episodes=20, progress=False, integrator=integrator,
+                 calibration=False)   # the integrators are compared, not the identification
     return root
 
 

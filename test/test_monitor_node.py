@@ -1,17 +1,15 @@
 """The monitor node over real DDS: the /fault_label contract, /diagnostics, STALE, bad input, refusals."""
 
 import subprocess
-import threading
 import time
 
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from conftest import executable, wait_for
+from conftest import Spinner, executable, wait_for
 from model_fixtures import write_untrained_model
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -37,7 +35,8 @@ class Harness:
     """A monitor and a test node (publisher + listener) in one process, spun in a thread."""
 
     def __init__(self, context, model_file, **params):
-        overrides = [Parameter("model_path", value=str(model_file))] + [Parameter(k, value=v) for k, v in params.items()]
+        overrides = [Parameter("model_path", value=str(model_file))]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.monitor = MonitorNode(context=context, parameter_overrides=overrides)
         self.node = Node("tester", context=context)
         self.states = self.node.create_publisher(JointState, "joint_states", QOS)
@@ -45,21 +44,11 @@ class Harness:
         self.labels, self.diagnostics = [], []
         self.node.create_subscription(DiagnosticArray, "fault_label", self.labels.append, QOS)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self.diagnostics.append, QOS)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.monitor)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self.spinner = Spinner(context, self.monitor, self.node)
         wait_for(lambda: self.states.get_subscription_count() and self.commands.get_subscription_count(), 10)
 
-    def _spin(self):
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.02)
-
     def close(self):
-        self._stop.set()
-        self._thread.join()
+        self.spinner.close()
         self.monitor.destroy_node()
         self.node.destroy_node()
 

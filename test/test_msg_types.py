@@ -1,4 +1,7 @@
-"""Message type names from bag files are untrusted: only ROS identifiers of installed interface packages are imported."""
+"""Message type names from bag files are untrusted.
+
+Only ROS identifiers of installed interface packages are imported.
+"""
 
 from __future__ import annotations
 

@@ -78,3 +78,19 @@ def test_offsets_hidden_exactly_where_the_dynamics_ignore_the_angle(windows):
     assert not flags[1][MODE["sensor_offset"]] and not flags[2][MODE["sensor_offset"]]
     onset = hidden_modes(windows[0][None, :, 900:1412], np.array([0]), True, config)[0]
     assert not onset[MODE["sensor_offset"]] and onset[MODE["sensor_offset_after_onset"]]   # the onset shows it
+
+
+def test_hidden_share_by_joint_counts_windows_with_twins():
+    from fault_monitor.metrics import hidden_share_by_joint, hidden_share_table
+
+    f2, f6 = get_label("F2").index, get_label("F6").index
+    none = np.zeros(len(HIDDEN_MODES), dtype=bool)
+    offset_hidden = none.copy()
+    offset_hidden[HIDDEN_MODES.index("sensor_offset")] = True
+    truth = np.array([f2, f2, f2, f6])
+    hidden = np.array([offset_hidden, offset_hidden, none, none])
+    table = hidden_share_by_joint(truth, hidden, np.array([0, 0, 0, 1]), ["a", "b"])
+    assert table["a"]["F2"] == pytest.approx(2 / 3) and table["a"]["F6"] is None
+    assert table["b"]["F6"] == 0.0
+    text = hidden_share_table(table)
+    assert "| a | – | 67 | –" in text and text.count("\n") == 3

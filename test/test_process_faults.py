@@ -12,16 +12,14 @@ about what the kill or the pause changes, never about the model's accuracy on th
 from __future__ import annotations
 
 import signal
-import threading
 import time
 from dataclasses import dataclass
 
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from conftest import executable, wait_for
+from conftest import Spinner, executable, wait_for
 from model_fixtures import monitor_model
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -65,32 +63,24 @@ class Watch:
         self.diagnostics: list[tuple[float, dict[str, dict[str, str]]]] = []
         self.node.create_subscription(DiagnosticArray, "fault_label", self._on_label, qos)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, qos)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.02)
+        self.spinner = Spinner(context, self.node)
 
     def _on_label(self, msg) -> None:
         values = {s.name: status_values(s) for s in msg.status}
         self.labels.append(Label(time.monotonic(), time_ns(msg.header.stamp),
                                  {s.name: level_int(s.level) for s in msg.status},
-                                 {j: v["label"] for j, v in values.items()}, {j: v["state"] for j, v in values.items()}))
+                                 {j: v["label"] for j, v in values.items()},
+                                 {j: v["state"] for j, v in values.items()}))
 
     def _on_diagnostics(self, msg) -> None:
-        self.diagnostics.append((time.monotonic(), {s.name: status_values(s) | {"_message": s.message}
-                                                     for s in msg.status}))
+        statuses = {s.name: status_values(s) | {"_message": s.message} for s in msg.status}
+        self.diagnostics.append((time.monotonic(), statuses))
 
     def after(self, t: float) -> list[Label]:
         return [m for m in list(self.labels) if m.received > t]
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
+        self.spinner.close()
         self.node.destroy_node()
 
 
@@ -128,6 +118,18 @@ def wait_for_labels(watch: Watch, after: float, procs, timeout: float = 60.0) ->
     return found()
 
 
+def start_and_settle(processes, env, watch: Watch, model_path: str):
+    """Start the monitor and the simulator, wait for a label on every joint, then 1 s more.
+
+    Returns (monitor, sim, the labels of the latest message that is not STALE).
+    """
+    monitor = start_monitor(processes, env, model_path)
+    sim = start_sim(processes, env)
+    labelled = wait_for_labels(watch, 0.0, [monitor, sim])
+    time.sleep(1.0)
+    return monitor, sim, [m for m in watch.after(labelled.received) if not m.stale][-1].labels
+
+
 def test_monitor_killed_and_restarted_resumes_labelling_within_one_window_and_the_debounce(
         processes, ros_env, watch, model_path):
     model = load_model(model_path)
@@ -157,11 +159,7 @@ def test_monitor_killed_and_restarted_resumes_labelling_within_one_window_and_th
 
 def test_killed_simulator_makes_every_joint_stale_within_the_timeout_and_never_a_fault(
         processes, ros_env, watch, model_path):
-    monitor = start_monitor(processes, ros_env, model_path)
-    sim = start_sim(processes, ros_env)
-    before = wait_for_labels(watch, 0.0, [monitor, sim])
-    time.sleep(1.0)
-    last_labels = [m for m in watch.after(before.received) if not m.stale][-1].labels
+    monitor, sim, last_labels = start_and_settle(processes, ros_env, watch, model_path)
     sim.send_signal(signal.SIGKILL)
     killed = time.monotonic()
     assert wait_for(lambda: any(m.stale for m in watch.after(killed)), 10)
@@ -181,11 +179,7 @@ def test_killed_simulator_makes_every_joint_stale_within_the_timeout_and_never_a
 
 
 def test_paused_simulator_reports_the_gap_and_resumes_without_a_false_fault(processes, ros_env, watch, model_path):
-    monitor = start_monitor(processes, ros_env, model_path)
-    sim = start_sim(processes, ros_env)
-    labelled = wait_for_labels(watch, 0.0, [monitor, sim])
-    time.sleep(1.0)
-    before = [m for m in watch.after(labelled.received) if not m.stale][-1].labels
+    monitor, sim, before = start_and_settle(processes, ros_env, watch, model_path)
     sim.send_signal(signal.SIGSTOP)
     stopped = time.monotonic()
     time.sleep(5.0)

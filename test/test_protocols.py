@@ -49,7 +49,7 @@ def test_generalization_episodes_are_deterministic_per_seed():
 @pytest.fixture(scope="module")
 def small_datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("datasets")
-    generate("generalization", root / "gen", seed=3, num_episodes=30, progress=False)
+    generate("generalization", root / "gen", seed=3, num_episodes=30, progress=False, calibration=False)
     return root
 
 

@@ -56,8 +56,8 @@ def _record_and_publish(node, processes, ros_env, out, extra=()):
     """Start `record`, then publishers on `node` (found by discovery), publish; returns the recorder process."""
     proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "/fault_truth", *extra],
                            ros_env, name="record")
-    states = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=COUNT,
-                                                                        reliability=ReliabilityPolicy.RELIABLE))
+    states = node.create_publisher(JointState, "/joint_states",
+                                   QoSProfile(depth=COUNT, reliability=ReliabilityPolicy.RELIABLE))
     truth = node.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS)
     truth.publish(_truth())  # before the recorder subscribes: it must get it as a late joiner
     subscribed = wait_for(lambda: states.get_subscription_count() and truth.get_subscription_count(), 30)

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import executable, wait_for
 from model_fixtures import write_untrained_model
-from replay_bags import write_bag
+from replay_bags import replay_in_process, write_bag
 
 from fault_monitor.bag import BagWriter, read_bag
 from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
@@ -41,14 +41,8 @@ class Result:
 @pytest.fixture
 def run(capsys):
     """replay's main() in this process (the subprocess start-up is tested once, below)."""
-    from fault_monitor.replay import main
-
-    def call(args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out = capsys.readouterr()
-        return Result(code, out.out, out.err)
-    return call
+    replay = replay_in_process(capsys)
+    return lambda args: Result(*replay(*args))
 
 
 def report_of(out_mcap):

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 from model_fixtures import write_untrained_model
+from replay_bags import replay_in_process
 
 from fault_monitor.generate_bags import load_scenario, scenario_files, write_scenario_bag
 from fault_monitor.replay.options import UsageError
@@ -35,14 +36,7 @@ def fleet_dir(tmp_path_factory):
 
 @pytest.fixture
 def run(capsys):
-    from fault_monitor.replay import main
-
-    def call(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out = capsys.readouterr()
-        return code, out.out, out.err
-    return call
+    return replay_in_process(capsys)
 
 
 def check_fleet_outputs(out, stdout) -> dict:

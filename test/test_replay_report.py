@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import REPO
 from model_fixtures import write_untrained_model
-from replay_bags import write_bag
+from replay_bags import replay_in_process, write_bag
 
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
@@ -30,14 +30,7 @@ def streams():
 
 @pytest.fixture
 def run(capsys):
-    from fault_monitor.replay import main
-
-    def call(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out = capsys.readouterr()
-        return code, out.out, out.err
-    return call
+    return replay_in_process(capsys)
 
 
 def replay_json(run, bag, model_path, out, *extra):
@@ -85,8 +78,8 @@ def test_a_224_hz_stream_is_named_by_its_rate_not_as_gaps(tmp_path, streams, mod
 
 def test_zero_effort_and_foreign_joints_are_said_plainly(tmp_path, streams, model_path, run):
     names = (*JOINT_NAMES, "gripper_joint")
-    wide = {k: np.hstack([streams[k][:N], np.zeros((N, 1))]) for k in ("q_sensor", "v_sensor", "tau_meas", "q_ref",
-                                                                  "qd_ref", "tau_cmd")}
+    wide = {k: np.hstack([streams[k][:N], np.zeros((N, 1))])
+            for k in ("q_sensor", "v_sensor", "tau_meas", "q_ref", "qd_ref", "tau_cmd")}
     bag = write_bag(tmp_path / "odd.mcap", wide, n=N, names=names, effort_scale=0.0)
     report, stdout = replay_json(run, bag, model_path, tmp_path / "o.mcap")
     notes = "\n".join(report["notes"])

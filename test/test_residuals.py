@@ -60,7 +60,7 @@ def test_a_sensor_offset_is_estimated_on_its_own_joint(robot, joint):
     offset = np.degrees(b.offset[STEADY].mean(axis=0))
     assert offset[joint] == pytest.approx(-2.0, abs=0.5)             # the estimate is q - y = -f_b
     assert np.abs(np.delete(offset, joint)).max() < 0.6               # not blamed on a neighbour
-    assert np.degrees(b.jump[ONSET]) [joint] == pytest.approx(2.0, abs=0.05)   # the onset: a step no velocity explains
+    assert np.degrees(b.jump[ONSET])[joint] == pytest.approx(2.0, abs=0.05)    # the onset: a step no velocity explains
 
 
 @pytest.mark.parametrize("joint", [0, 5])

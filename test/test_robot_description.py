@@ -97,8 +97,8 @@ def test_robot_description_topic_updates_the_model_and_a_bad_one_is_kept_out(rcl
         assert "not URDF" in monitor.diagnostics_task.robot_problem
         assert monitor.pipeline.features.filter is before        # the model in use is kept
         pub.publish(String(data=URDF))
-        assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05), monitor.pipeline.features.filter is not before)[1],
-                        5)
+        assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05),
+                                 monitor.pipeline.features.filter is not before)[1], 5)
         assert monitor.diagnostics_task.robot_problem == ""
     finally:
         monitor.destroy_node()

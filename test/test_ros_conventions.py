@@ -13,19 +13,18 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from conftest import executable, wait_for
+from conftest import Spinner, executable, wait_for
 from install_space import colcon_install
 from model_fixtures import write_untrained_model
 
@@ -43,20 +42,10 @@ class RosTools:
 
     def __init__(self, context, *nodes: Node) -> None:
         self.node = Node("ros2cli_like", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        for node in (self.node, *nodes):
-            self.executor.add_node(node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.02)
+        self.spinner = Spinner(context, self.node, *nodes)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
+        self.spinner.close()
         self.node.destroy_node()
 
     def call(self, srv_type, service: str, request, timeout: float = 30.0):
@@ -112,25 +101,30 @@ def monitor_node(rclpy_context, tmp_path):
     monitor.destroy_node()
 
 
-def check_described(descriptors: dict, specs) -> None:
-    """Every declared parameter carries its table's description, read-only flag and rule."""
+def check_described(tools: RosTools, node: str, specs) -> dict:
+    """Every declared parameter carries its table's description, read-only flag and rule; the descriptors."""
+    descriptors = tools.describe(node, [s.name for s in specs])
     for spec in specs:
         described = descriptors[spec.name]
         assert described.description == spec.description, spec.name
         assert described.read_only == spec.read_only, spec.name
         assert described.additional_constraints == spec.constraints, spec.name
+    return descriptors
+
+
+def bounds(descriptor) -> tuple:
+    """(from_value, to_value) of the one range of a parameter's type: integer_range or floating_point_range."""
+    integer = descriptor.type == ParameterType.PARAMETER_INTEGER
+    [allowed] = descriptor.integer_range if integer else descriptor.floating_point_range
+    return allowed.from_value, allowed.to_value
 
 
 def test_sim_joint_describes_its_parameters_with_ranges(sim_node):
     _, tools = sim_node
-    described = tools.describe("/sim_joint", [s.name for s in SIM_PARAMETERS])
-    check_described(described, SIM_PARAMETERS)
-    speed = described["speed"].floating_point_range[0]
-    assert (speed.from_value, speed.to_value) == (0.01, 100.0)
-    seed = described["seed"].integer_range[0]
-    assert (seed.from_value, seed.to_value) == (0, 2**32 - 1) and described["seed"].read_only
-    duration = described["duration"].floating_point_range[0]
-    assert duration.from_value == 0.0 and duration.to_value == sys.float_info.max  # any finite value
+    described = check_described(tools, "/sim_joint", SIM_PARAMETERS)
+    assert bounds(described["speed"]) == (0.01, 100.0)
+    assert bounds(described["seed"]) == (0, 2**32 - 1) and described["seed"].read_only
+    assert bounds(described["duration"]) == (0.0, sys.float_info.max)  # any finite value
     assert described["robot_name"].read_only
 
 
@@ -164,12 +158,9 @@ def test_monitor_describes_and_guards_its_parameters(monitor_node):
     from fault_monitor.ros.monitor_node import PARAMETERS
 
     monitor, tools = monitor_node
-    described = tools.describe("/monitor", [s.name for s in PARAMETERS])
-    check_described(described, PARAMETERS)
-    hop = described["hop_ms"].integer_range[0]
-    assert (hop.from_value, hop.to_value) == (1, 1000)
-    stale = described["stale_timeout"].floating_point_range[0]
-    assert (stale.from_value, stale.to_value) == (0.01, 3600.0)
+    described = check_described(tools, "/monitor", PARAMETERS)
+    assert bounds(described["hop_ms"]) == (1, 1000)
+    assert bounds(described["stale_timeout"]) == (0.01, 3600.0)
     for name, value in (("stale_timeout", math.inf), ("stale_timeout", math.nan), ("stale_timeout", 0.0),
                         ("confidence_threshold", 1.5), ("hop_ms", 0), ("debounce", 1000)):
         result = tools.set("/monitor", name, value)

@@ -1,16 +1,14 @@
 """The live sim_joint node: rate, stamps, run-time injection, /fault_truth, refusals."""
 
 import subprocess
-import threading
 import time
 
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from conftest import executable
+from conftest import Spinner, executable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -47,21 +45,10 @@ def running_sim(rclpy_context):
     sim = SimJointNode(start=False, context=rclpy_context)
     listener = Node("listener", context=rclpy_context)
     recorder = Recorder(listener)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(sim)
-    executor.add_node(listener)
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    thread = threading.Thread(target=spin, daemon=True)
     sim.start()
-    thread.start()
+    spinner = Spinner(rclpy_context, sim, listener, timeout_s=0.05)
     yield sim, listener, recorder
-    stop.set()
-    thread.join()
+    spinner.close()
     sim.stop()
     sim.destroy_node()
     listener.destroy_node()
@@ -150,19 +137,6 @@ def test_a_failing_simulation_thread_stops_the_node_and_says_why(rclpy_context):
         sim.destroy_node()
 
 
-@pytest.mark.parametrize("param,expected", [
-    ("speed:=inf", "speed: inf refused: must be in [0.01, 100]"),
-    ("speed:=2", "speed: must be of type double (default 1.0), got integer 2"),
-    ("truth_period:=.nan", "truth_period: nan refused"),
-    ("seed:=-1", "seed: -1 refused: must be in [0, 4294967295]"),
-    ("amplitude:=[.nan,0.1,0.1,0.1,0.1,0.1]", "amplitude: needs finite values"),
-])
-def test_non_finite_out_of_range_and_mistyped_values_are_refused_at_startup(ros_env, param, expected):
-    result = run_sim(["--ros-args", "-p", param], ros_env)
-    assert result.returncode == 2 and expected in result.stderr, result.stderr
-    assert "Traceback" not in result.stderr
-
-
 def test_use_sim_time_is_accepted(ros_env):
     result = run_sim(["--ros-args", "-p", "use_sim_time:=true", "-p", "duration:=0.2"], ros_env)
     assert result.returncode == 0 and "duration reached" in result.stderr, result.stderr
@@ -174,7 +148,8 @@ def run_sim(args, env, timeout=30):
 
 def test_bad_schedule_is_refused_at_startup_naming_the_entry(tmp_path, ros_env):
     schedule = tmp_path / "bad.yaml"
-    schedule.write_text("faults:\n  - {at: 1.0, joint: wrist1_joint, label: F6}\n  - {at: 2.0, joint: wrist7_joint, label: F1}\n")
+    schedule.write_text("faults:\n  - {at: 1.0, joint: wrist1_joint, label: F6}\n"
+                        "  - {at: 2.0, joint: wrist7_joint, label: F1}\n")
     result = run_sim(["--ros-args", "-p", f"schedule:={schedule}"], ros_env)
     assert result.returncode == 2
     assert "faults[1]" in result.stderr and "wrist7_joint" in result.stderr
@@ -182,6 +157,13 @@ def test_bad_schedule_is_refused_at_startup_naming_the_entry(tmp_path, ros_env):
 
 
 @pytest.mark.parametrize("param,expected", [
+    # non-finite, out of range, mistyped
+    ("speed:=inf", "speed: inf refused: must be in [0.01, 100]"),
+    ("speed:=2", "speed: must be of type double (default 1.0), got integer 2"),
+    ("truth_period:=.nan", "truth_period: nan refused"),
+    ("seed:=-1", "seed: -1 refused: must be in [0, 4294967295]"),
+    ("amplitude:=[.nan,0.1,0.1,0.1,0.1,0.1]", "amplitude: needs finite values"),
+    # what the arm cannot carry or follow, a wrong length, an unknown label
     ("payload_kg:=7.0", "payload_kg"),
     ("amplitude:=[0.1,0.2]", "amplitude"),
     ("fault.wrist1_joint:=F99", "F99"),
@@ -189,8 +171,8 @@ def test_bad_schedule_is_refused_at_startup_naming_the_entry(tmp_path, ros_env):
 ])
 def test_bad_parameters_are_refused_at_startup(ros_env, param, expected):
     result = run_sim(["--ros-args", "-p", param], ros_env)
-    assert result.returncode == 2, result.stderr
-    assert expected in result.stderr and "Traceback" not in result.stderr
+    assert result.returncode == 2 and expected in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
 
 
 def test_help_needs_no_ros_graph():

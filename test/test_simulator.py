@@ -130,7 +130,8 @@ def test_a_sensor_offset_without_gravity_load_is_hidden_by_the_loop():
     healthy = run(0, None)
     for joint, visible in ((0, False), (1, True)):
         faulty = run(joint, nominal_fault("F2", 100.0))
-        d_error = (faulty["q_sensor"] - faulty["q_ref"])[1500:, joint] - (healthy["q_sensor"] - healthy["q_ref"])[1500:, joint]
+        error, healthy_error = faulty["q_sensor"] - faulty["q_ref"], healthy["q_sensor"] - healthy["q_ref"]
+        d_error = error[1500:, joint] - healthy_error[1500:, joint]
         d_torque = faulty["tau_meas"][1500:, joint] - healthy["tau_meas"][1500:, joint]
         error_shift = abs(d_error.mean()) / 1e-5          # in units of the encoder noise
         torque_shift = abs(d_torque.mean()) / 0.05         # in units of the torque-sensor noise

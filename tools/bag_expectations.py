@@ -15,20 +15,17 @@ of `replay bags/<bag>` sees.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from fault_monitor.model_io import LoadedModel, load_model  # noqa: E402
-from fault_monitor.replay import ReplayOptions, replay_offline  # noqa: E402
+from fault_monitor.model_io import LoadedModel, load_model
+from fault_monitor.replay import ReplayOptions, replay_offline
+from fault_monitor.resources import SOURCE_ROOT as REPO
 
 OPTIONS = ReplayOptions(timeline=False)
 
 
 def expectations(path: Path, model: LoadedModel) -> dict:
-    """What replaying `path` gives, in the form bags/expected.json keeps."""
+    """Return what replaying `path` gives, in the form bags/expected.json keeps."""
     report, score = replay_offline(path, model, OPTIONS)
     if score is None:
         raise SystemExit(f"{path}: no /fault_truth: a shipped bag must carry its truth")

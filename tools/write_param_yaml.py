@@ -52,7 +52,7 @@ def cell(text: str) -> str:
 
 
 def allowed(spec) -> str:
-    """The rule in words; a validator without one is described by the parameter's description."""
+    """Return the rule in words; a validator without one is described by the parameter's description."""
     return spec.constraints or ("checked on set" if spec.validate is not None else "")
 
 

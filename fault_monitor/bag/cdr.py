@@ -136,7 +136,8 @@ def content_end(type_name: str, data: bytes, pads: list | None = None, lens: lis
     """Byte offset where the encoded content of `data` ends.
 
     pads receives the (start, end) padding ranges, lens the offsets of every length field
-    (string lengths and sequence counts)."""
+    (string lengths and sequence counts).
+    """
     if len(data) < ENCAPSULATION_SIZE or data[0] != 0 or data[1] not in (0, 1):
         raise CdrError(f"{type_name}: not a plain CDR buffer (encapsulation {bytes(data[:4]).hex()})")
     try:
@@ -154,7 +155,8 @@ class _Layout:
 
     A 1 kHz stream keeps its shape (same joint names, same array sizes), so after one walk
     a message is checked with one struct call (its length fields) and masked with one
-    integer AND: 2 us instead of 10 us for a 6-joint JointState."""
+    integer AND: 2 us instead of 10 us for a 6-joint JointState.
+    """
 
     def __init__(self, data: bytes, end: int, pads: list[tuple[int, int]], lens: list[int]) -> None:
         fmt, cursor = ["<4s"], ENCAPSULATION_SIZE
@@ -180,7 +182,7 @@ _layouts: dict[str, _Layout] = {}
 
 
 def normalize(type_name: str, data: bytes) -> bytes:
-    """`data` with zeroed padding and nothing past the content (same values, see module doc)."""
+    """Return `data` with zeroed padding and nothing past the content (same values, see module doc)."""
     layout = _layouts.get(type_name)
     if layout is not None and layout.matches(data):
         return layout.apply(data)

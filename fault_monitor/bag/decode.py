@@ -44,5 +44,5 @@ def decode_checked(data, message_type: str | type) -> tuple[object | None, str]:
 
 
 def decode_message(data, message_type: str | type):
-    """The rclpy message, or None when the bytes do not decode as `message_type`. Never raises."""
+    """Return the rclpy message, or None when the bytes do not decode as `message_type`. Never raises."""
     return decode_checked(data, message_type)[0]

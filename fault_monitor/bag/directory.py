@@ -60,7 +60,7 @@ def _natural(path: Path) -> list:
 
 
 def read_layout(directory: Path) -> BagLayout:
-    """The layout of a bag directory; BagError (naming the file and the problem) when it is none."""
+    """Return the layout of a bag directory; BagError (naming the file and the problem) when it is none."""
     metadata = directory / METADATA_FILE
     if metadata.is_file():
         return _from_metadata(directory, metadata)
@@ -133,7 +133,7 @@ def _inflate_message(data: bytes) -> bytes:
 
 
 def _inflate_file(source: Path, target_dir: Path) -> Path:
-    """A file-compressed storage file inflated into target_dir (BagError when it is no zstd file)."""
+    """Inflate a file-compressed storage file into target_dir, returning its path (BagError when it is no zstd file)."""
     target = target_dir / (source.name[:-5] if source.name.endswith(".zstd") else source.name + ".inflated")
     limit = MAX_RATIO * source.stat().st_size + (1 << 20)
     written = 0
@@ -204,7 +204,10 @@ class DirectoryBagReader:
         return report
 
     def _count_unaccounted(self, report: ReadReport) -> None:
-        """What metadata.yaml counts per topic and the files did not hold (a damaged file that reads short)."""
+        """Count as lost what metadata.yaml counts per topic and the files did not hold.
+
+        A damaged file reads short.
+        """
         for topic, expected in self.layout.topic_counts.items():
             if self._wanted is not None and topic not in self._wanted:
                 continue

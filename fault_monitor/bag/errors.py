@@ -6,6 +6,6 @@ class BagError(Exception):
 
 
 def one_line(text: object, limit: int = 200) -> str:
-    """An exception's text as one line of at most `limit` characters (for messages that quote library errors)."""
+    """Return an exception's text as one line of at most `limit` characters (for messages that quote library errors)."""
     flat = " ".join(str(text).split())
     return flat if len(flat) <= limit else flat[:limit - 3] + "..."

@@ -28,7 +28,7 @@ _BY_SUFFIX = {".mcap": BagReader, ".db3": Sqlite3BagReader, ".bag": Ros1BagReade
 
 
 def open_file(path: str | Path, topics: Iterable[str] | None = None, *, transform: Transform | None = None):
-    """The reader for one storage file, by its content (BagError if it is no bag file)."""
+    """Return the reader for one storage file, by its content (BagError if it is no bag file)."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -51,7 +51,7 @@ def open_file(path: str | Path, topics: Iterable[str] | None = None, *, transfor
 
 
 def open_bag(path: str | Path, topics: Iterable[str] | None = None):
-    """A reader for a rosbag2 directory, an .mcap, a .db3 or a ROS 1 .bag (see module doc)."""
+    """Open a reader for a rosbag2 directory, an .mcap, a .db3 or a ROS 1 .bag (see module doc)."""
     path = Path(path)
     if path.is_dir():
         return DirectoryBagReader(path, topics, open_file=open_file)

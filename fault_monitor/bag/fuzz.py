@@ -83,7 +83,7 @@ def mutate(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
 
 @contextmanager
 def cpu_deadline(seconds: float):
-    """CaseTimeout when the block uses more than `seconds` of CPU (SIGVTALRM: pytest-timeout keeps SIGALRM)."""
+    """Raise CaseTimeout when the block uses more than `seconds` of CPU (SIGVTALRM: pytest-timeout keeps SIGALRM)."""
     def expire(signum, frame):
         raise CaseTimeout(f"over {seconds:g} s of CPU")
     previous = signal.signal(signal.SIGVTALRM, expire)
@@ -106,9 +106,10 @@ def check_joint_state(data: bytes, rejects: Counter) -> None:
 
 
 def read_everything(path: Path, original: int, known: frozenset = frozenset()) -> tuple[bool, int, str]:
-    """(opened, messages handed out, contract problem or '') for one possibly damaged bag.
+    """Read one possibly damaged bag: (opened, messages handed out, contract problem or '').
 
-    known: the original's (type, bytes) pairs, which need no second trip through the decoders."""
+    known: the original's (type, bytes) pairs, which need no second trip through the decoders.
+    """
     try:
         reader = open_bag(path)
     except BagError as exc:
@@ -163,7 +164,7 @@ def _directory_targets(directory: Path) -> dict[str, Path]:
 
 def _mutated_copy(original: Path, target_of: dict[str, Path], name: str, case_dir: Path,
                   rng: np.random.Generator) -> tuple[Path, str]:
-    """A copy of the original bag with `name` mutated: (the bag's path in the copy, the mutation)."""
+    """Copy the original bag with `name` mutated; return (the bag's path in the copy, the mutation)."""
     case_dir.mkdir(parents=True, exist_ok=True)
     mutation = ""
     for other, source in target_of.items():
@@ -193,7 +194,7 @@ def fuzz_joint_states(cases: int, seed: int) -> list[CaseResult]:
 
 
 def sample_messages(n: int) -> list[tuple[str, object, int]]:
-    """JointStates of 6 joints at 1 kHz (varied names and array lengths) and a /fault_truth every 20 ms."""
+    """Make JointStates of 6 joints at 1 kHz (varied names and array lengths) and a /fault_truth every 20 ms."""
     from fault_monitor.labels import HEALTHY
     from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message
     from sim_joint.messages import joint_state

@@ -15,7 +15,8 @@ def main(argv: list[str] | None = None) -> int:
     """`python -m fault_monitor.bag BAG...` (directories, .mcap, .db3, ROS 1 .bag).
 
     Exit status 0: every bag complete and undamaged; 2: some bag incomplete, damaged or
-    with skipped topics; 1: some path is no bag at all."""
+    with skipped topics; 1: some path is no bag at all.
+    """
     parser = argparse.ArgumentParser(prog="python -m fault_monitor.bag", description=main.__doc__)
     parser.add_argument("bags", nargs="+", type=Path)
     args = parser.parse_args(argv)

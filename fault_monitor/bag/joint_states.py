@@ -59,7 +59,7 @@ def _u32(data: bytes, pos: int) -> int:
 
 
 def _string_end(data: bytes, pos: int) -> tuple[str, int]:
-    """A CDR string at pos (aligned): its text and the position after it."""
+    """Read a CDR string at pos (aligned): its text and the position after it."""
     n = _u32(data, pos)
     if n == 0 or pos + 4 + n > len(data):
         raise _Reject("string length outside the message")
@@ -74,7 +74,8 @@ def _string_end(data: bytes, pos: int) -> tuple[str, int]:
 def parse_layout(data: bytes, rejects: Counter | None = None) -> Layout | None:
     """Byte layout of one little-endian JointState, or None if it is not one we can vectorise.
 
-    Never raises; with `rejects`, counts the reason for each None."""
+    Never raises; with `rejects`, counts the reason for each None.
+    """
     try:
         return _parse_layout(data)
     except _Reject as exc:
@@ -120,7 +121,8 @@ def _parse_layout(data: bytes) -> Layout:
 def decode_run(datas: list[bytes], layout: Layout) -> tuple[JointStateBlock, int]:
     """Decode the leading messages of `datas` that share `layout`; returns (block, how many).
 
-    Never raises: 0 messages when the first one does not have the layout's size."""
+    Never raises: 0 messages when the first one does not have the layout's size.
+    """
     a, b = layout.fixed
     n = 0
     for data in datas:

@@ -36,15 +36,96 @@ from fault_monitor.bag.stream import Record, chunk_records, data_records
 Transform = Callable[[bytes], bytes]
 
 
-class BagReader:
-    """Iterate an MCAP bag's messages in file order; `report` says what was read and lost."""
+class StorageReader:
+    """Share what the readers of one storage file do: the topic filter, counting, one pass, the report.
+
+    A subclass fills `channels`, yields the messages from `_scan`, closes its file in `close`
+    and counts in `_finish` what it knows was written but did not see.
+    """
+
+    storage = "mcap"
 
     def __init__(self, path: str | Path, topics: Iterable[str] | None = None, *,
                  transform: Transform | None = None) -> None:
         self.path = Path(path)
-        self.report = ReadReport(path=str(self.path))
+        self.report = ReadReport(path=str(self.path), storage=self.storage)
         self._wanted = set(topics) if topics is not None else None
         self._transform = transform
+        self.channels: dict[int, ChannelInfo] = {}
+        self._seen: dict[int, int] = {}    # messages per channel id met, handed out or not
+        self._warned: set[int] = set()
+        self._iterated = False
+        self._definitions = DefinitionBudget()
+
+    def topics(self) -> dict[str, ChannelInfo]:
+        """Return the channels known so far by topic (all of them for a complete bag, before iterating)."""
+        return {c.topic: c for c in self.channels.values()}
+
+    def __iter__(self) -> Iterator[BagMessage]:
+        return self.messages()
+
+    def messages(self) -> Iterator[BagMessage]:
+        """Yield the messages in the storage's order (once per reader)."""
+        if self._iterated:
+            raise BagError(f"{self.path}: a bag reader iterates once; make a new one")
+        self._iterated = True
+        try:
+            yield from self._scan()
+            self._finish()
+        finally:
+            self.report.finished = True
+
+    def _scan(self) -> Iterator[BagMessage]:
+        raise NotImplementedError
+
+    def _finish(self) -> None:
+        raise NotImplementedError
+
+    def _wanted_and_decodable(self, cid: int, channel: ChannelInfo) -> bool:
+        """Check a message's channel: one of the topics asked for, and decodable (else counted skipped)."""
+        topic = channel.topic
+        if self._wanted is not None and topic not in self._wanted:
+            return False
+        if not channel.decodable:
+            self._warn_once(cid, f"skipping {topic} ({channel.type_name or 'no type'}): {channel.reason}")
+            self.report.count("skipped", topic)
+            return False
+        return True
+
+    def _unusable(self, cid: int, topic: str, exc: ValueError) -> None:
+        self._warn_once(cid, f"{topic}: a message's bytes are unusable ({exc}): counted lost")
+        self.report.count("lost", topic)
+
+    def _count_missing(self, expected: dict[int, int]) -> None:
+        """Count as lost what the file says each channel holds and the reader did not see."""
+        for cid, n in expected.items():
+            missing = n - self._seen.get(cid, 0)
+            channel = self.channels.get(cid)
+            topic = channel.topic if channel is not None else f"<channel {cid}>"
+            if missing > 0 and (self._wanted is None or topic in self._wanted):
+                self.report.count("lost", topic, missing)
+
+    def _warn_once(self, cid: int, text: str) -> None:
+        if cid not in self._warned:
+            self._warned.add(cid)
+            self.report.warn(text)
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class BagReader(StorageReader):
+    """Iterate an MCAP bag's messages in file order; `report` says what was read and lost."""
+
+    def __init__(self, path: str | Path, topics: Iterable[str] | None = None, *,
+                 transform: Transform | None = None) -> None:
+        super().__init__(path, topics, transform=transform)
         try:
             with open(self.path, "rb") as f:
                 size = f.seek(0, 2)
@@ -59,11 +140,6 @@ class BagReader:
             self._buf.close()
             raise BagError(f"{self.path}: not an MCAP file (starts with {head!r}, expected {MAGIC!r})")
         self._schemas: dict[int, tuple[str, str, bytes]] = {}
-        self.channels: dict[int, ChannelInfo] = {}
-        self._seen: dict[int, int] = {}
-        self._skip_warned: set[int] = set()
-        self._iterated = False
-        self._definitions = DefinitionBudget()
         self._summary = read_summary(self._buf, size, self.report.add_damage)
         if self._summary is not None:
             self._schemas.update(self._summary.schemas)
@@ -93,25 +169,7 @@ class BagReader:
         self.channels[cid] = ChannelInfo(cid, topic, type_name, encoding, schema_encoding, qos,
                                          metadata.get(rosbag2.TYPE_HASH_KEY, ""), not reason, reason)
 
-    def topics(self) -> dict[str, ChannelInfo]:
-        """Channels known so far by topic (all of them for a complete bag, before iterating)."""
-        return {c.topic: c for c in self.channels.values()}
-
     # -- messages ----------------------------------------------------------------------
-    def __iter__(self) -> Iterator[BagMessage]:
-        return self.messages()
-
-    def messages(self) -> Iterator[BagMessage]:
-        """Messages in file order (once per reader)."""
-        if self._iterated:
-            raise BagError(f"{self.path}: a BagReader iterates once; make a new one")
-        self._iterated = True
-        try:
-            yield from self._scan()
-            self._finish()
-        finally:
-            self.report.finished = True
-
     def _scan(self) -> Iterator[BagMessage]:
         damaged_chunk: dict[int, int] | None = None  # per channel: yielded from the last damaged chunk
         buf = self._buf
@@ -176,7 +234,7 @@ class BagReader:
         return None
 
     def _count_lost_from_index(self, body, yielded: dict[int, int]) -> None:
-        """A message index after a damaged chunk says how many messages per channel it held."""
+        """Count what a damaged chunk lost: the message index after it says how many messages per channel it held."""
         try:
             (cid,) = U16(body, 0)
             (n,) = U32(body, 2)
@@ -198,30 +256,18 @@ class BagReader:
         self._seen[cid] = self._seen.get(cid, 0) + 1
         channel = self.channels.get(cid)
         if channel is None:
-            topic = f"<channel {cid}>"
-            if cid not in self._skip_warned:
-                self._skip_warned.add(cid)
-                self.report.warn(f"messages on channel {cid}, which the file never defines: skipped")
-            self.report.count("skipped", topic)
+            self._warn_once(cid, f"messages on channel {cid}, which the file never defines: skipped")
+            self.report.count("skipped", f"<channel {cid}>")
+            return None
+        if not self._wanted_and_decodable(cid, channel):
             return None
         topic = channel.topic
-        if self._wanted is not None and topic not in self._wanted:
-            return None
-        if not channel.decodable:
-            if cid not in self._skip_warned:
-                self._skip_warned.add(cid)
-                self.report.warn(f"skipping {topic} ({channel.type_name or 'no type'}): {channel.reason}")
-            self.report.count("skipped", topic)
-            return None
         data = bytes(raw[start + MESSAGE_HEADER_SIZE:end])
         if self._transform is not None:
             try:
                 data = self._transform(data)
             except ValueError as exc:
-                self.report.count("lost", topic)
-                if cid not in self._skip_warned:
-                    self._skip_warned.add(cid)
-                    self.report.warn(f"{topic}: a message's bytes are unusable ({exc}): counted lost")
+                self._unusable(cid, topic, exc)
                 return None
         self.report.count_message(topic, log_time)
         return BagMessage(topic, channel.type_name, log_time, publish_time, sequence, data, offset)
@@ -230,19 +276,8 @@ class BagReader:
         """Compare with the summary's statistics: what the writer wrote that we did not see is lost."""
         summary = self._summary
         if summary is not None and summary.channel_counts is not None:
-            for cid, expected in summary.channel_counts.items():
-                missing = expected - self._seen.get(cid, 0)
-                channel = self.channels.get(cid)
-                topic = channel.topic if channel is not None else f"<channel {cid}>"
-                if missing > 0 and (self._wanted is None or topic in self._wanted):
-                    self.report.count("lost", topic, missing)
+            self._count_missing(summary.channel_counts)
         self.report.complete = summary is not None and not self.report.damage
 
     def close(self) -> None:
         self._buf.close()
-
-    def __enter__(self) -> "BagReader":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

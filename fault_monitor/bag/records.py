@@ -98,7 +98,7 @@ def parse_metadata(body) -> tuple[str, dict[str, str]]:
 
 
 def inflate_chunk(body) -> bytes:
-    """The records of a chunk, decompressed and checked against its size and CRC (RecordError if not)."""
+    """Return the records of a chunk, decompressed and checked against its size and CRC (RecordError if not)."""
     _, _, raw_size, crc = _CHUNK_FIXED(body, 0)
     compression, p = read_string(body, 28)
     (n,) = U64(body, p)
@@ -153,7 +153,7 @@ class Summary:
 
 
 def read_summary(buf, size: int, damage: Callable[[int, int, str], None]) -> Summary | None:
-    """The summary section via the footer; None (and damage reported) when absent or unusable."""
+    """Read the summary section via the footer; None (and damage reported) when absent or unusable."""
     footer_offset = size - 8 - FOOTER_SIZE
     if footer_offset < 8 or buf[size - 8:] != MAGIC or buf[footer_offset] != OP_FOOTER:
         return None

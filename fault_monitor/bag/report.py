@@ -55,7 +55,7 @@ class BagMessage(NamedTuple):
     offset: int                  # file offset of the record (or of the chunk holding it); 0 where unknown
 
     def decode(self):
-        """The rclpy message (BagError if the bytes do not decode as type_name)."""
+        """Return the rclpy message (BagError if the bytes do not decode as type_name)."""
         from fault_monitor.bag.decode import decode_checked
 
         msg, reason = decode_checked(self.data, self.type_name)
@@ -105,7 +105,7 @@ class ReadReport:
 
     # -- filled by the readers ---------------------------------------------------------
     def count_message(self, topic: str, log_time: int) -> None:
-        """A message handed out: per-topic count, log time range, log times running backwards."""
+        """Count a message handed out: per-topic count, log time range, log times running backwards."""
         self.messages[topic] = self.messages.get(topic, 0) + 1
         if log_time < self._last_log_ns:
             self.non_monotonic += 1
@@ -130,7 +130,7 @@ class ReadReport:
         logger.warning("%s: byte %d: %s", self.path, offset, what)
 
     def rosbag2_metadata(self) -> dict | None:
-        """The bag's rosbag2 BagMetadata (from its `rosbag2` metadata record), if it has one."""
+        """Return the bag's rosbag2 BagMetadata (from its `rosbag2` metadata record), if it has one."""
         record = self.metadata.get(rosbag2.METADATA_NAME)
         if not record or rosbag2.METADATA_KEY not in record:
             return None
@@ -157,8 +157,11 @@ class ReadReport:
 
 def combined_report(path: str, storage: str, parts: Iterable[tuple[str, ReadReport]],
                     missing: Iterable[Damage] = (), warnings: Iterable[str] = ()) -> ReadReport:
-    """One report for a bag made of several files (a rosbag2 directory): counts summed, each part's
-    damage named by its file, complete only when every part is and none is missing."""
+    """Combine the reports of a bag made of several files (a rosbag2 directory) into one.
+
+    Counts are summed, each part's damage is named by its file, and it is complete only when
+    every part is and none is missing.
+    """
     out = ReadReport(path=path, storage=storage, complete=True, finished=True)
     out.warnings.extend(warnings)
     out.damage.extend(missing)

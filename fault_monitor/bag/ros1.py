@@ -80,8 +80,11 @@ def _fields(header: bytes) -> dict[bytes, bytes]:
 
 
 def indexed_counts(path: Path, start: int) -> dict[int, int]:
-    """Messages per connection as the bag's index data records count them (from byte `start`, the first
-    record after the bag header, to where the record framing ends). A second opinion only: {} when unreadable."""
+    """Return the messages per connection as the bag's index data records count them.
+
+    They are read from byte `start` (the first record after the bag header) to where the record
+    framing ends. A second opinion only: {} when unreadable.
+    """
     try:
         return _count_index_data(path, start)
     except (OSError, struct.error):

@@ -69,7 +69,7 @@ def load_yaml(text: str):
 
 
 def _duration(value) -> dict[str, int]:
-    """rclpy Duration, nanoseconds (int) or {sec, nsec} -> rosbag2's {sec, nsec}."""
+    """Convert an rclpy Duration, nanoseconds (int) or {sec, nsec} to rosbag2's {sec, nsec}."""
     if isinstance(value, Mapping):
         return {"sec": int(value["sec"]), "nsec": int(value["nsec"])}
     ns = int(value) if isinstance(value, int) else int(value.nanoseconds)
@@ -103,7 +103,7 @@ def qos_mapping(profile) -> dict:
 
 
 def qos_yaml(profiles: Iterable) -> str:
-    """The channel metadata value `offered_qos_profiles`: YAML of the list of profiles."""
+    """Return the channel metadata value `offered_qos_profiles`: YAML of the list of profiles."""
     items = [qos_mapping(p) for p in profiles]
     if not items:
         return ""  # rosbag2 reads "" as no recorded offer
@@ -128,20 +128,21 @@ def _bad_qos(item) -> dict:
 
 
 def default_qos() -> list[dict]:
-    """The offer of `create_publisher(type, topic, 10)`: keep_last 10, reliable, volatile."""
+    """Return the offer of `create_publisher(type, topic, 10)`: keep_last 10, reliable, volatile."""
     from rclpy.qos import QoSProfile
 
     return [qos_mapping(QoSProfile(depth=10))]
 
 
 def replay_offer(recorded: Iterable[Mapping], min_depth: int = 10):
-    """The QoS a player should offer for a topic recorded with these offers (rclpy QoSProfile).
+    """Return the QoS a player should offer for a topic recorded with these offers (rclpy QoSProfile).
 
     As rosbag2's adapt_offer_to_recorded_offers: when every recorded publisher agreed on
     reliability and durability, offer those (transient local keeps a late subscriber's
     /fault_truth); otherwise, or with nothing recorded, the default offer. History is
     keep_last with at least `min_depth`; deadline, lifespan and liveliness stay default
-    (they change no delivery)."""
+    (they change no delivery).
+    """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     profiles = [qos_mapping(q) for q in recorded]
@@ -211,7 +212,7 @@ def bag_metadata(file_name: str, topics: Sequence[Mapping], start_ns: int, end_n
 
 
 def serialized_metadata(metadata: Mapping) -> str:
-    """The `serialized_metadata` value: YAML of the BagMetadata mapping (no wrapper key)."""
+    """Return the `serialized_metadata` value: YAML of the BagMetadata mapping (no wrapper key)."""
     return yaml.safe_dump(dict(metadata), default_flow_style=False, sort_keys=False)
 
 

@@ -16,16 +16,16 @@ ROS 1 chunks inflate at most records.MAX_RATIO times their size.
 from __future__ import annotations
 
 import bz2
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 
 from fault_monitor.bag import rosbag2
 from fault_monitor.bag.errors import BagError, one_line
 from fault_monitor.bag.records import MAX_RATIO
-from fault_monitor.bag.reader import Transform
-from fault_monitor.bag.report import BagMessage, ChannelInfo, ReadReport
+from fault_monitor.bag.reader import StorageReader, Transform
+from fault_monitor.bag.report import BagMessage, ChannelInfo
 from fault_monitor.bag.ros1 import Converter, indexed_counts, ros1_converter
-from fault_monitor.bag.schema import DefinitionBudget, channel_check
+from fault_monitor.bag.schema import channel_check
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -40,7 +40,7 @@ def _head(path: Path, n: int) -> bytes:
 
 
 def _qos_of_rosbags(profiles) -> list[dict]:
-    """rosbags' Qos tuples as rosbag2 mappings ([] where they do not convert)."""
+    """Convert rosbags' Qos tuples to rosbag2 mappings ([] where they do not convert)."""
     def duration(t) -> dict:
         return {"sec": int(t.sec), "nsec": int(t.nsec)}
     try:
@@ -54,24 +54,16 @@ def _qos_of_rosbags(profiles) -> list[dict]:
         return []
 
 
-class _RosbagsReader:
-    """What both readers share: channels, counting, the never-raising message loop."""
+class _RosbagsReader(StorageReader):
+    """What both readers share: connections as channels, the never-raising message loop."""
 
     storage = ""
 
     def __init__(self, path: str | Path, topics: Iterable[str] | None = None, *,
                  transform: Transform | None = None) -> None:
-        self.path = Path(path)
-        self.report = ReadReport(path=str(self.path), storage=self.storage)
-        self._wanted = set(topics) if topics is not None else None
-        self._transform = transform
-        self.channels: dict[int, ChannelInfo] = {}
+        super().__init__(path, topics, transform=transform)
         self._converters: dict[int, Converter | None] = {}
         self._expected: dict[int, int] = {}
-        self._seen: dict[int, int] = {}
-        self._warned: set[int] = set()
-        self._iterated = False
-        self._definitions = DefinitionBudget()
         try:
             self.report.file_size = self.path.stat().st_size
         except OSError as exc:
@@ -101,28 +93,15 @@ class _RosbagsReader:
         self._converters[info.id] = converter
         self._expected[info.id] = int(connection.msgcount)
 
-    def topics(self) -> dict[str, ChannelInfo]:
-        return {c.topic: c for c in self.channels.values()}
-
-    def __iter__(self) -> Iterator[BagMessage]:
-        return self.messages()
-
-    def messages(self) -> Iterator[BagMessage]:
-        """Messages in the storage's order (log time), once per reader."""
-        if self._iterated:
-            raise BagError(f"{self.path}: a bag reader iterates once; make a new one")
-        self._iterated = True
+    def _scan(self):
+        """Yield the messages in log time order; damage stops the loop, it never raises."""
         try:
-            try:
-                for connection, log_time, raw in self._raw_messages():
-                    message = self._deliver(connection.id, int(log_time), raw)
-                    if message is not None:
-                        yield message
-            except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds on a damaged file
-                self.report.add_damage(0, 0, f"reading stopped: {type(exc).__name__}: {one_line(exc)}")
-            self._finish()
-        finally:
-            self.report.finished = True
+            for connection, log_time, raw in self._raw_messages():
+                message = self._deliver(connection.id, int(log_time), raw)
+                if message is not None:
+                    yield message
+        except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds on a damaged file
+            self.report.add_damage(0, 0, f"reading stopped: {type(exc).__name__}: {one_line(exc)}")
 
     def _raw_messages(self):
         return self._reader.messages(list(self._reader.connections))
@@ -134,11 +113,7 @@ class _RosbagsReader:
             return None
         topic = channel.topic
         self._seen[cid] = self._seen.get(cid, 0) + 1
-        if self._wanted is not None and topic not in self._wanted:
-            return None
-        if not channel.decodable:
-            self._warn_once(cid, f"skipping {topic} ({channel.type_name or 'no type'}): {channel.reason}")
-            self.report.count("skipped", topic)
+        if not self._wanted_and_decodable(cid, channel):
             return None
         try:
             if not isinstance(raw, (bytes, bytearray, memoryview)):
@@ -150,24 +125,14 @@ class _RosbagsReader:
             if converter is not None:
                 data = converter(data)
         except ValueError as exc:
-            self._warn_once(cid, f"{topic}: a message's bytes are unusable ({exc}): counted lost")
-            self.report.count("lost", topic)
+            self._unusable(cid, topic, exc)
             return None
         self.report.count_message(topic, log_time)
         sequence = self.report.messages[topic]
         return BagMessage(topic, channel.type_name, log_time, log_time, sequence, data, 0)
 
-    def _warn_once(self, cid: int, text: str) -> None:
-        if cid not in self._warned:
-            self._warned.add(cid)
-            self.report.warn(text)
-
     def _finish(self) -> None:
-        for cid, expected in self._expected.items():
-            missing = expected - self._seen.get(cid, 0)
-            topic = self.channels[cid].topic
-            if missing > 0 and (self._wanted is None or topic in self._wanted):
-                self.report.count("lost", topic, missing)
+        self._count_missing(self._expected)
         self.report.complete = not self.report.damage and not self.report.lost
 
     def close(self) -> None:
@@ -177,12 +142,6 @@ class _RosbagsReader:
                 reader.close()
             except Exception:  # noqa: BLE001, S110 - closing a half-opened hostile file: nothing left to report
                 pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 class Sqlite3BagReader(_RosbagsReader):
@@ -260,8 +219,11 @@ class Ros1BagReader(_RosbagsReader):
         return self._reader.messages()
 
     def _cross_check(self) -> None:
-        """The chunk infos and the index data records count messages per connection too: the largest count is
-        what the bag held (a damaged index that stays consistent would otherwise hide messages)."""
+        """Check the per-connection counts against the chunk infos and the index data records.
+
+        They count messages per connection too: the largest count is what the bag held (a damaged
+        index that stays consistent would otherwise hide messages).
+        """
         in_chunk_infos: dict[int, int] = {}
         for info in getattr(self._reader, "chunk_infos", []):
             for cid, n in info.connection_counts.items():

@@ -30,7 +30,7 @@ HEADER = "std_msgs/msg/Header"
 
 
 def cdr_bytes(msg) -> bytes:
-    """rclpy's CDR of a message, padding zeroed and trailing slack cut (what the project's writer stores)."""
+    """Return rclpy's CDR of a message, padding zeroed and trailing slack cut (what the project's writer stores)."""
     return cdr.normalize(type_name_of(msg), serialize_message(msg))
 
 
@@ -43,10 +43,11 @@ def write_mcap(path: Path, messages: Messages, chunk_duration_s: float = 1.0) ->
 
 def write_mcap_library(path: Path, messages: Messages, definitions: str = "rosbags", compression: str = "zstd",
                        chunk_size: int = 4096) -> Path:
-    """An MCAP file from the `mcap` package's writer, as other tools write them.
+    """Write an MCAP file with the `mcap` package's writer, as other tools write them.
 
     definitions "rosbags": schema text in rosbags' style (no comments, `std_msgs/Header`); "installed": the
-    installed .msg text; or any other text, used for every schema (a really different definition)."""
+    installed .msg text; or any other text, used for every schema (a really different definition).
+    """
     from mcap.writer import CompressionType, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -73,7 +74,10 @@ def write_mcap_library(path: Path, messages: Messages, definitions: str = "rosba
 
 
 def write_mcap_directory(path: Path, messages: Messages, parts: int = 1) -> Path:
-    """A rosbag2 directory: `parts` MCAP files (split by message count, as rosbag2 splits by size) + metadata.yaml."""
+    """Write a rosbag2 directory: `parts` MCAP files and metadata.yaml.
+
+    The files are split by message count, as rosbag2 splits by size.
+    """
     path.mkdir(parents=True)
     bounds = np.linspace(0, len(messages), parts + 1).astype(int)
     files = []
@@ -107,7 +111,7 @@ def write_metadata(path: Path, storage: str, files: Iterable[tuple[str, Messages
 
 def write_rosbags_directory(path: Path, messages: Messages, storage: str = "sqlite3",
                             compression: str | None = None) -> Path:
-    """A rosbag2 directory written by rosbags (storage sqlite3 or mcap; compression None, 'file' or 'message')."""
+    """Write a rosbag2 directory with rosbags (storage sqlite3 or mcap; compression None, 'file' or 'message')."""
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
     from rosbags.typesys import Stores, get_typestore
@@ -130,9 +134,10 @@ def write_rosbags_directory(path: Path, messages: Messages, storage: str = "sqli
 
 def write_ros1(path: Path, messages: Messages, foreign: Iterable[tuple[str, str, str, bytes, int]] = (),
                compression: str | None = None) -> Path:
-    """A ROS 1 bag of the same messages (ROS 1 definitions, Header.seq counting up per topic).
+    """Write a ROS 1 bag of the same messages (ROS 1 definitions, Header.seq counting up per topic).
 
-    foreign: (topic, ROS 1 type as pkg/msg/Type, its definition, ROS 1 bytes, log time) of types unknown to ROS 2."""
+    foreign: (topic, ROS 1 type as pkg/msg/Type, its definition, ROS 1 bytes, log time) of types unknown to ROS 2.
+    """
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -159,7 +164,7 @@ def write_ros1(path: Path, messages: Messages, foreign: Iterable[tuple[str, str,
 
 
 def _ros1_object(store, type_name: str, msg, seq: int):
-    """The rosbags ROS 1 message with the fields of an rclpy message (Header.seq = seq)."""
+    """Return the rosbags ROS 1 message with the fields of an rclpy message (Header.seq = seq)."""
     from rosbags.typesys.base import Nodetype
 
     values = {}

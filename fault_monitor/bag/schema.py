@@ -58,7 +58,7 @@ def full_type_name(type_name: str) -> str:
 
 
 def parse_definition(text: str, encoding: str, type_name: str) -> dict:
-    """The types a definition text defines ({type: (constants, fields)}, rosbags' form)."""
+    """Return the types a definition text defines ({type: (constants, fields)}, rosbags' form)."""
     if len(text) > MAX_DEFINITION_BYTES:
         raise DefinitionError(f"{len(text)} characters, more than the {MAX_DEFINITION_BYTES} this reader parses")
     try:
@@ -78,12 +78,12 @@ def parse_definition(text: str, encoding: str, type_name: str) -> dict:
 
 @lru_cache(maxsize=None)
 def installed_types(type_name: str) -> dict:
-    """The installed definition of a type and its dependencies, parsed."""
+    """Return the installed definition of a type and its dependencies, parsed."""
     return dict(get_types_from_msg(message_definition(type_name), type_name))
 
 
 def _norm(desc) -> tuple:
-    """A field type as the wire sees it: bounds dropped, aliases unified."""
+    """Return a field type as the wire sees it: bounds dropped, aliases unified."""
     kind, value = desc
     if kind == Nodetype.BASE:
         return ("base", _ALIASES.get(value[0], value[0]))
@@ -145,7 +145,8 @@ def _difference(type_name: str, bag: dict, installed: dict, ros1: bool, seen: se
 def definition_difference(text: str, encoding: str, type_name: str, *, ros1: bool = False) -> str:
     """'' when the bag's definition has the installed fields; otherwise the first difference.
 
-    DefinitionError when the text cannot be parsed; MessageTypeError when the type is not installed."""
+    DefinitionError when the text cannot be parsed; MessageTypeError when the type is not installed.
+    """
     type_name = full_type_name(type_name)
     installed = installed_types(type_name)
     bag = parse_definition(text, encoding, type_name)
@@ -158,7 +159,8 @@ def channel_check(topic: str, type_name: str, message_encoding: str, schema_enco
                   definition: bytes | str, budget: DefinitionBudget | None = None) -> tuple[str, str]:
     """(why the channel cannot be decoded here or '', a warning about its definition or '').
 
-    schema_encoding None or an empty definition: the bag stores none (older rosbag2 sqlite3), nothing to compare."""
+    schema_encoding None or an empty definition: the bag stores none (older rosbag2 sqlite3), nothing to compare.
+    """
     if message_encoding != rosbag2.MESSAGE_ENCODING:
         return f"message encoding {message_encoding!r} is not CDR", ""
     if schema_encoding is not None and schema_encoding not in (rosbag2.SCHEMA_ENCODING, "ros2idl"):

@@ -27,7 +27,7 @@ class Record(NamedTuple):
 
 def data_records(buf, size: int, summary: Summary | None, damage: DamageSink,
                  warn: Callable[[str], None]) -> Iterator[Record]:
-    """The data section's records (magic to data end, or to the summary); damage reported as met."""
+    """Yield the data section's records (magic to data end, or to the summary); damage reported as met."""
     limit = summary.start if summary is not None else size
     pos = 8
     data_end = False
@@ -76,7 +76,7 @@ def _framing_lost(op: int, length: int, pos: int, end: int, limit: int, summary:
 
 
 def chunk_records(raw: bytes) -> Iterator[Record]:
-    """The records inside an inflated chunk; RecordError (after those before it) when its framing breaks."""
+    """Yield the records inside an inflated chunk; RecordError (after those before it) when its framing breaks."""
     q, end = 0, len(raw)
     while q < end:
         if q + RECORD_HEADER_SIZE > end:

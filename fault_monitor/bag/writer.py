@@ -114,9 +114,11 @@ class BagWriter:
 
     # -- topics ------------------------------------------------------------------------
     def add_topic(self, topic: str, type_name: str, qos: Iterable | None = None, type_hash: str | None = None) -> None:
-        """Declare a topic (schema + channel). `qos`: the publishers' offered profiles
-        (rclpy QoSProfile or rosbag2 mappings; default: the offer of a depth-10 publisher).
-        Writing to an undeclared topic declares it with the defaults."""
+        """Declare a topic (schema + channel).
+
+        `qos`: the publishers' offered profiles (rclpy QoSProfile or rosbag2 mappings; default: the
+        offer of a depth-10 publisher). Writing to an undeclared topic declares it with the defaults.
+        """
         self._check_open()
         try:
             type_name = normalize_type_name(type_name)
@@ -154,7 +156,7 @@ class BagWriter:
 
     @property
     def topics(self) -> dict[str, str]:
-        """topic -> type name of every declared topic."""
+        """Map every declared topic to its type name."""
         return {t.name: t.type_name for t in self._topics.values()}
 
     @property

@@ -57,9 +57,11 @@ class WindowClassifier(ABC):
 
 
 class InputConditioning(nn.Module):
-    """(x - centre) / scale per channel, then asinh: the DCNN's own input step
-    (classifiers/dcnn.py), given to every other torch method so all see the same input.
-    The statistics are buffers, so they travel with the state_dict."""
+    """(x - centre) / scale per channel, then asinh: the DCNN's own input step (classifiers/dcnn.py).
+
+    Given to every other torch method so all see the same input. The statistics are buffers,
+    so they travel with the state_dict.
+    """
 
     def __init__(self, channels: int) -> None:
         super().__init__()
@@ -98,7 +100,8 @@ class TorchWindowClassifier(WindowClassifier):
     """A torch network trained with `fault_monitor.training.fit`.
 
     Subclasses give `build(channels, window)`, a module that accepts RAW fused windows and
-    has a `set_normalisation(centre, scale)` method (DCNN, or `Conditioned`)."""
+    has a `set_normalisation(centre, scale)` method (DCNN, or `Conditioned`).
+    """
 
     def __init__(self, config: TrainConfig | None = None) -> None:
         self.config = config or TrainConfig(progress=False)
@@ -106,7 +109,7 @@ class TorchWindowClassifier(WindowClassifier):
 
     @abstractmethod
     def build(self, channels: int, window: int) -> nn.Module:
-        """The untrained network for this input size."""
+        """Build the untrained network for this input size."""
 
     def fit(self, train: WindowSet, val: WindowSet, seed: int) -> dict:
         config = replace(self.config, seed=seed)

@@ -67,7 +67,7 @@ def input_noise_predictions(classifier: WindowClassifier, windows: WindowSet, sn
 
 
 def noisy_streams(arrays: dict[str, np.ndarray], snr_db: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """An episode's arrays with white noise on the measured streams, per joint relative to its power."""
+    """Return an episode's arrays with white noise on the measured streams, per joint relative to its power."""
     out = dict(arrays)
     for name in NOISY_STREAMS:
         x = arrays[name].astype(np.float64)
@@ -77,7 +77,7 @@ def noisy_streams(arrays: dict[str, np.ndarray], snr_db: float, rng: np.random.G
 
 
 def stream_noise_windows(store: WindowStore, protocol: str, windows: WindowSet, snr_db: float) -> WindowSet:
-    """The same windows with signals recomputed by the front end from noisy raw streams."""
+    """Return the same windows with signals recomputed by the front end from noisy raw streams."""
     dataset = store.dataset(protocol)
     names = tuple(dataset.header["joint_names"])
     records = {r.episode_id: r for r in dataset.records}
@@ -86,8 +86,8 @@ def stream_noise_windows(store: WindowStore, protocol: str, windows: WindowSet, 
     signals = np.zeros((len(rows), *windows.signals.shape[1:]), dtype=np.float32)
     for i, row in enumerate(rows.tolist()):
         record = records[episode_of[row]]
-        noisy = noisy_streams(dataset.load(record), snr_db, np.random.default_rng([NOISE_SEED, record.episode_id,
-                                                                                    int(snr_db)]))
+        rng = np.random.default_rng([NOISE_SEED, record.episode_id, int(snr_db)])
+        noisy = noisy_streams(dataset.load(record), snr_db, rng)
         s = episode_signals(record, noisy, windows.spec, names)
         signals[i, ..., : s.shape[-1]] = s
     return replace(windows, signals=signals, stream=np.searchsorted(rows, windows.stream).astype(np.int32))

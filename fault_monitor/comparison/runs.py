@@ -87,7 +87,7 @@ def run_key(settings: Settings, store: WindowStore, protocol: str, method: str, 
 
 def find_run(settings: Settings, store: WindowStore, protocol: str, method: str, variant: str = NEW_INPUT,
              window: int = DEFAULT_WINDOW, seed: int = 0, tag: str = "", **overrides) -> Run | None:
-    """The cached run of these settings, if one with the same key exists (nothing is trained)."""
+    """Return the cached run of these settings, if one with the same key exists (nothing is trained)."""
     run = load_run(settings, protocol, run_name(method, variant, window, seed, tag))
     key = run_key(settings, store, protocol, method, variant, window, seed, overrides)
     return run if run is not None and run.result.get("key") == key else None
@@ -148,8 +148,10 @@ def evaluate_run(classifier: WindowClassifier, test: WindowSet, hidden: np.ndarr
 
 
 def inference_timing(classifier: WindowClassifier, test: WindowSet, repeats: int = 30) -> dict:
-    """Classifier time on 1 thread, windows already materialised: the monitor's batch of
-    6 windows (one per joint and hop), and per window in batches of 512."""
+    """Time the classifier on 1 thread, windows already materialised.
+
+    The monitor's batch of 6 windows (one per joint and hop), and per window in batches of 512.
+    """
     previous = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

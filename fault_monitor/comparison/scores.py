@@ -57,7 +57,7 @@ def prediction_figures(predictions: dict[str, np.ndarray], log_prior: np.ndarray
 
 
 def ceiling(truth: np.ndarray, label: np.ndarray, joint: np.ndarray) -> dict:
-    """The best plain and balanced accuracy when twins (same joint, same canonical label) look alike."""
+    """Return the best plain and balanced accuracy when twins (same joint, same canonical label) look alike."""
     groups: dict[tuple[int, int], np.ndarray] = {}
     for j, lab, t in zip(joint.tolist(), label.tolist(), truth.tolist()):
         groups.setdefault((j, lab), np.zeros(NUM_CLASSES, dtype=np.int64))[t] += 1

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from fault_monitor.classifiers import METHODS
+from fault_monitor.host import cpu_description
 from fault_monitor.train import DEFAULT_COMMAND_DROPOUT
 from fault_monitor.training import TrainConfig
 
@@ -87,7 +88,7 @@ class Settings:
 
 
 def default_settings(repo: Path, quick: bool = False, **changes) -> Settings:
-    """The repository's layout: data/, data/bench_cache/, results/ (quick: all under data/bench_quick/)."""
+    """Return the repository's layout: data/, data/bench_cache/, results/ (quick: all under data/bench_quick/)."""
     quick_root = repo / "data/bench_quick"
     base = Settings(paper_data=repo / "data/paper", generalization_data=repo / "data/generalization",
                     results=quick_root / "results" if quick else repo / "results",
@@ -108,14 +109,7 @@ def command_line() -> str:
 def machine() -> str:
     import torch
 
-    model = ""
-    try:
-        model = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                     if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (f"{os.cpu_count()} CPUs {model}".strip() + f", torch {torch.__version__}, "
-            f"Python {platform.python_version()}")
+    return f"{cpu_description()}, torch {torch.__version__}, Python {platform.python_version()}"
 
 
 def load_average() -> str:

@@ -1,5 +1,7 @@
-"""The comparison's stages: every method per protocol, the DCNN's inputs, its seeds, the
-seed paper's optimiser, re-timing, and the combined report. Each writes results/*.md and .csv.
+"""The comparison's stages; each writes results/*.md and .csv.
+
+Every method per protocol, the DCNN's inputs, its seeds, the seed paper's optimiser,
+re-timing, and the combined report.
 
 Every stage trains through runs.train_run, so a run shared by stages (the DCNN on the
 shipped input, seed 0, is in the comparison, the variants, the seeds and the sweep) is
@@ -28,8 +30,10 @@ PREVIOUS = Path("previous/compare_methods.csv")      # under results/: the runs 
 
 
 def method_runs(settings: Settings, store: WindowStore, protocol: str, train: bool = True) -> list[tuple[str, Run]]:
-    """Every method on the shipped input, and the DCNN on the previous input, N1 = DEFAULT_WINDOW, seed 0
-    (train=False: only the runs already cached)."""
+    """Return the runs of every method on the shipped input, and of the DCNN on the previous input.
+
+    N1 = DEFAULT_WINDOW, seed 0 (train=False: only the runs already cached).
+    """
     cases = [(f"{m} (e)", m, NEW_INPUT) for m in settings.methods]
     if "DCNN" in settings.methods:
         cases.append(("DCNN (c)", "DCNN", OLD_INPUT))
@@ -91,7 +95,7 @@ def joint_tables(store: WindowStore, protocol: str, runs: list[tuple[str, Run]])
 
 
 def ceiling_lines(store: WindowStore, run: Run) -> list[str]:
-    """The physical ceiling of the test split (from a shipped-input run's windows)."""
+    """Return the lines on the physical ceiling of the test split (from a shipped-input run's windows)."""
     if not run.ok or run.result["variant"] not in ("d", "e"):
         return []
     p = run.predictions()
@@ -204,9 +208,12 @@ def stage_seeds(settings: Settings, store: WindowStore, started: float, load: st
 
 
 def stage_timing(settings: Settings, store: WindowStore, started: float, load: str, rounds: int = 7) -> None:
-    """Re-time the comparison's models side by side: each run's own timing was taken right after
-    its training, under whatever load the machine had; here the methods take turns, round after
-    round, so a burst of load hits all of them, and the median over rounds is kept."""
+    """Re-time the comparison's models side by side.
+
+    Each run's own timing was taken right after its training, under whatever load the machine
+    had; here the methods take turns, round after round, so a burst of load hits all of them,
+    and the median over rounds is kept.
+    """
     import json
 
     for protocol in PROTOCOL_HOP:
@@ -234,8 +241,11 @@ SEED_PAPER_OPTIMISERS = (("project", "", {}), ("seed paper", "lr0.2_d0.99", {"lr
 
 
 def stage_lr(settings: Settings, store: WindowStore, started: float, load: str) -> None:
-    """The seed's Adam (lr 0.2, x0.99 per epoch) against the project's recipe, everything else equal: the
-    paper protocol with the paper's input (a), the generalization protocol with the shipped input (e)."""
+    """Compare the seed's Adam (lr 0.2, x0.99 per epoch) with the project's recipe, everything else equal.
+
+    On the paper protocol with the paper's input (a), and the generalization protocol with the
+    shipped input (e).
+    """
     import json
 
     from fault_monitor.comparison.plots import plot_lr

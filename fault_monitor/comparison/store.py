@@ -68,7 +68,7 @@ class WindowStore:
         return self._datasets[protocol]
 
     def available(self, protocol: str) -> bool:
-        """The protocol's dataset exists and is complete."""
+        """Return whether the protocol's dataset exists and is complete."""
         try:
             self.dataset(protocol)
         except SystemExit:
@@ -76,7 +76,7 @@ class WindowStore:
         return True
 
     def identity(self, protocol: str) -> dict:
-        """What the cached figures depend on in the data."""
+        """Return what the cached figures depend on in the data."""
         d = self.dataset(protocol)
         return {"path": str(d.root.resolve()), "seed": d.seed, "episodes": len(d),
                 "code_version": d.header.get("code_version"), "mismatch": d.header.get("mismatch"),
@@ -88,7 +88,7 @@ class WindowStore:
         return None
 
     def spec(self, protocol: str, variant: str) -> InputSpec:
-        """The input of a variant, calibrated on this protocol's healthy training episodes (residual)."""
+        """Return the input of a variant, calibrated on this protocol's healthy training episodes (residual)."""
         v = INPUTS[variant]
         if v.kind != "residual":
             return input_spec(self.dataset(protocol), v.kind, v.context)
@@ -123,7 +123,7 @@ class WindowStore:
                 "observability": self.observability(protocol, window).to_dict() if residual else None}
 
     def get(self, protocol: str, window: int, variant: str) -> WindowSet:
-        """The windows of (protocol, N1, input), from memory, disk, or built (and written)."""
+        """Return the windows of (protocol, N1, input), from memory, disk, or built (and written)."""
         key = self.key(protocol, window, variant)
         name = f"{protocol}_N{window}_{key['spec']['kind']}_{digest(key)}"
         if name not in self._sets:
@@ -178,7 +178,8 @@ class WindowStore:
 
         The Eq. 12 inputs carry no observability of their own; their windows are scored against
         what the physics shows in exactly their samples (the residual signals of the same
-        episodes), so their observable figures compare with the residual input's."""
+        episodes), so their observable figures compare with the residual input's.
+        """
         if windows.spec.kind == "residual":
             return windows.hidden
         residual = self.get(protocol, windows.window, NEW_INPUT)
@@ -188,7 +189,6 @@ class WindowStore:
                        hidden=np.zeros_like(windows.hidden))
         assign_visibility(twin, self.observability(protocol, windows.window))
         return twin.hidden
-
 
 
 def _same_episodes(a: WindowSet, b: WindowSet) -> bool:

@@ -42,7 +42,7 @@ MS = 1_000_000
 
 
 def export_model(run: Run, store: WindowStore) -> LoadedModel:
-    """The run's DCNN as a model file (model_io format) with train's operating point; written once."""
+    """Return the run's DCNN as a model file (model_io format) with train's operating point; written once."""
     path = run.directory / "dcnn.pt"
     if not path.is_file():
         module = run.classifier().module
@@ -87,7 +87,7 @@ def exposure(labels: np.ndarray, first: int) -> tuple[float, float]:
 
 
 def classify_alarms(report: ScoreReport, scorer: Scorer) -> dict[str, int]:
-    """False alarms on healthy joints (arm healthy / a neighbour faulty) and changes to a wrong fault."""
+    """Count false alarms on healthy joints (arm healthy / a neighbour faulty) and changes to a wrong fault."""
     counts = {"healthy_arm": 0, "bystander": 0, "wrong_fault": 0}
     for alarm in report.false_alarms:
         if alarm.truth != HEALTHY.code:

@@ -27,7 +27,7 @@ def number(x: float | None, digits: int = 3) -> str:
 
 
 def figure_cells(figures: dict | None) -> str:
-    """The cells of FIGURE_HEADER for one run's figures."""
+    """Return the cells of FIGURE_HEADER for one run's figures."""
     if not figures:
         return "| – | – | – | – | – |"
     return (f"| {pct(figures['accuracy'])} | {pct(figures['balanced_accuracy'])} | "
@@ -107,7 +107,7 @@ def recall_table(rows: list[tuple[str, Run]], first_column: str, observable: boo
 
 
 def recipe_text(run: Run) -> str:
-    """The training recipe of a run, as the tables state it."""
+    """Return the training recipe of a run, as the tables state it."""
     config = run.result.get("config")
     if not config:
         return "SVM: balanced subsample of 500 windows per class, C from (1, 10, 100) on validation"

@@ -11,7 +11,7 @@ status_page_node     `dashboard`: the status page's ROS node
 status_page_server   the status page's HTTP + WebSocket server
 live_status          what the status page shows, as plain data
 streams              which topics are streamed and how 1 kHz ones are thinned
-ros_topics           topic types, subscription QoS, raw readers taken in batches
+ros_topics           topic types, subscription QoS, raw readers taken in batches, ServingNode
 access               who may connect: Host and Origin checks, the connection cap
 incidents            refused and idle connections: counted, logged sparingly
 event_loop           an asyncio loop in its own thread for the servers, periodic calls

@@ -13,21 +13,16 @@ from __future__ import annotations
 
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
-
 from fault_monitor.dashboards.access import ACCESS_PARAMETERS, VIEWER_ORIGINS, AccessPolicy, string_list
 from fault_monitor.dashboards.foxglove_server import DEFAULT_CLIENT_BUFFER, FoxgloveServer
 from fault_monitor.dashboards.incidents import COUNTERS as INCIDENT_COUNTERS
-from fault_monitor.dashboards.ros_topics import (RawReader, StreamNode, counters_status, publish_status,
-                                                 resolve_type, subscription_qos)
-from fault_monitor.dashboards.event_loop import lower_priority
+from fault_monitor.dashboards.ros_topics import (NICENESS, RawReader, ServingNode, resolve_type, run_dashboard,
+                                                 subscription_qos)
 from fault_monitor.dashboards.streams import (DEFAULT_TOPICS, HIGH_RATE_TOPICS, KNOWN_TYPES, StreamPlan,
                                               StreamPlanError, TopicSource, has_leading_header)
 from fault_monitor.ros.msg_types import MessageTypeError, message_class, message_definition
-from fault_monitor.ros.run import StartupError, run_node
-from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
-                                      positive)
+from fault_monitor.ros.run import StartupError
+from fault_monitor.ros.params import ParamSpec, in_range, non_negative, positive
 
 
 _topic_list = string_list("topic names")
@@ -55,22 +50,18 @@ PARAMETERS = [
               "viewers)", positive, read_only=True),
     ParamSpec("max_client_buffer_mb", DEFAULT_CLIENT_BUFFER / 2**20, "MiB queued for one client before its "
               "messages are dropped", positive, read_only=True),
-    ParamSpec("niceness", 19, "CPU priority of this process, 0 (normal) .. 19 (lowest): a viewer must not slow "
-              "the monitor down", in_range(0, 19), read_only=True),
+    NICENESS,
     ParamSpec("diagnostics_period", 1.0, "seconds between the bridge's own status on /diagnostics (clients, "
               "bad client messages, drops; 0: none)", non_negative, read_only=True),
 ]
 
 
-class DashboardBridgeNode(Node):
+class DashboardBridgeNode(ServingNode):
     """Forwards the plan's topics to a FoxgloveServer, subscribing only while clients watch."""
 
     def __init__(self) -> None:
-        super().__init__("dashboard_bridge")
-        values = declare(self, PARAMETERS)
-        problem = first_problem(PARAMETERS, values)
-        if problem:
-            raise StartupError(f"parameter {problem}")
+        super().__init__("dashboard_bridge", PARAMETERS)
+        values = self.values
         try:
             self.plan = StreamPlan.build(list(values["topics"]), list(values["decimate_topics"]),
                                          float(values["decimate_hz"]))
@@ -80,23 +71,12 @@ class DashboardBridgeNode(Node):
         self.server = FoxgloveServer(str(values["server_name"]), int(values["port"]), self.get_logger(),
                                      serve_sdk=bool(values["serve_sdk_clients"]), policy=policy,
                                      max_client_buffer=int(float(values["max_client_buffer_mb"]) * 2**20))
-        self.streams = StreamNode(self)
-        try:
-            self.server.start()
-        except OSError as exc:
-            raise StartupError(f"cannot listen on 127.0.0.1:{values['port']}: {exc.strerror or exc}") from None
         self._advertised: dict[str, tuple[int, str]] = {}      # topic -> (channel id, type)
         self._readers: dict[str, RawReader] = {}
         self._past_overflows = 0    # of readers dropped since
         self._stamped: dict[str, bool] = {}
         self._warned: set[str] = set()
-        self._reported: dict = {}
-        self.create_timer(float(values["discovery_period"]), self._on_discovery)
-        if float(values["diagnostics_period"]) > 0:
-            self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
-            self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
-        self._on_discovery()
-        lower_priority(int(values["niceness"]))  # after the servers started their threads
+        self.serve(self.server)
         thinned = f"; {', '.join(self.plan.decimated)} thinned to <= {self.plan.decimate_hz:g} Hz" \
             if self.plan.decimate_hz > 0 else ""
         self.get_logger().info(f"Foxglove WebSocket on ws://127.0.0.1:{self.server.port} "
@@ -168,19 +148,12 @@ class DashboardBridgeNode(Node):
             "reader_overflows": self._past_overflows + sum(r.full_takes for r in self._readers.values())}
         stats = self.server.stats
         warn_on = ("problems", "dropped", "reader_overflows", "forwarding_errors", *INCIDENT_COUNTERS)
-        status = counters_status(f"{self.get_name()}: clients", counters, self._reported, warn_on,
-                                 f"{stats.clients} Foxglove client(s) ({stats.sdk_clients} foxglove.sdk.v1)")
-        self._reported = counters
-        publish_status(self, self.diagnostics_pub, status)
-
-    def stop(self) -> None:
-        self.server.stop()
-        self.streams.destroy()
+        self.report("clients", counters, warn_on,
+                    f"{stats.clients} Foxglove client(s) ({stats.sdk_clients} foxglove.sdk.v1)")
 
 
 def main(argv: list[str] | None = None) -> int:
-    handle_help("dashboard_bridge", __doc__.split("\n\n")[0], PARAMETERS, argv)
-    return run_node("dashboard_bridge", DashboardBridgeNode, argv, on_stop=lambda node: node.stop())
+    return run_dashboard("dashboard_bridge", __doc__, PARAMETERS, DashboardBridgeNode, argv)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""ROS plumbing shared by the dashboards: topic types, subscription QoS, raw readers, status.
+"""ROS plumbing shared by the dashboards: topic types, subscription QoS, raw readers, status, node wiring.
 
 Both dashboards subscribe only while someone watches (a Foxglove client subscribed, a
 page open), so without viewers they cost the robot nothing. A subscription is made once
@@ -11,9 +11,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from fault_monitor.dashboards.event_loop import lower_priority
+from fault_monitor.ros.params import ParamSpec, declare, first_problem, handle_help, in_range
+from fault_monitor.ros.run import StartupError, run_node
+
 DEFAULT_DEPTH = 100
+NICENESS = ParamSpec("niceness", 19, "CPU priority of this process, 0 (normal) .. 19 (lowest): a viewer must not slow "
+                     "the monitor down", in_range(0, 19), read_only=True)
 
 
 def subscription_qos(publishers: Iterable[object], depth: int = DEFAULT_DEPTH,
@@ -131,3 +138,55 @@ def publish_status(node, publisher, status) -> None:
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = node.get_clock().now().to_msg()
     publisher.publish(msg)
+
+
+class ServingNode(Node):
+    """Wire a dashboard's node: checked parameters, its server, graph discovery and its own status.
+
+    A subclass defines `_on_discovery` and `_on_diagnostics` (which calls `report`), sets up what
+    they use, then calls `serve` with its server. Its parameters include port, discovery_period,
+    diagnostics_period and niceness.
+    """
+
+    def __init__(self, name: str, parameters: list[ParamSpec]) -> None:
+        super().__init__(name)
+        self.values = declare(self, parameters)
+        problem = first_problem(parameters, self.values)
+        if problem:
+            raise StartupError(f"parameter {problem}")
+        self._reported: dict = {}
+
+    def serve(self, server) -> None:
+        """Start `server` and the timers, discover once, then lower this process's CPU priority."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        values = self.values
+        self._server = server
+        self.streams = StreamNode(self)
+        try:
+            server.start()
+        except OSError as exc:
+            raise StartupError(f"cannot listen on 127.0.0.1:{values['port']}: {exc.strerror or exc}") from None
+        self.create_timer(float(values["discovery_period"]), self._on_discovery)
+        if float(values["diagnostics_period"]) > 0:
+            self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+            self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
+        self._on_discovery()
+        lower_priority(int(values["niceness"]))  # after the servers started their threads
+
+    def report(self, what: str, counters: dict[str, int | float | str], warn_on: tuple[str, ...],
+               message: str) -> None:
+        """Publish the counters as the status "<node name>: <what>" (see counters_status)."""
+        status = counters_status(f"{self.get_name()}: {what}", counters, self._reported, warn_on, message)
+        self._reported = counters
+        publish_status(self, self.diagnostics_pub, status)
+
+    def stop(self) -> None:
+        self._server.stop()
+        self.streams.destroy()
+
+
+def run_dashboard(prog: str, doc: str, parameters: list[ParamSpec], factory, argv: list[str] | None) -> int:
+    """Answer --help (the first paragraph of `doc`, the parameters) or run the node until a signal."""
+    handle_help(prog, doc.split("\n\n")[0], parameters, argv)
+    return run_node(prog, factory, argv, on_stop=lambda node: node.stop())

@@ -12,19 +12,16 @@ from __future__ import annotations
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fault_monitor.dashboards.access import ACCESS_PARAMETERS, AccessPolicy
 from fault_monitor.dashboards.incidents import COUNTERS as INCIDENT_COUNTERS
 from fault_monitor.dashboards.status_page_server import StatusPageServer
-from fault_monitor.dashboards.ros_topics import RawReader, StreamNode, counters_status, publish_status, subscription_qos
-from fault_monitor.dashboards.event_loop import lower_priority
+from fault_monitor.dashboards.ros_topics import NICENESS, RawReader, ServingNode, run_dashboard, subscription_qos
 from fault_monitor.dashboards.live_status import LiveStatus, load_fusion
 from fault_monitor.dashboards.streams import StreamPlanError, normalize_topic
-from fault_monitor.ros.run import StartupError, run_node
-from fault_monitor.ros.params import (ParamSpec, declare, first_problem, handle_help, in_range, non_negative,
-                                      positive)
+from fault_monitor.ros.run import StartupError
+from fault_monitor.ros.params import ParamSpec, in_range, non_negative, positive
 
 
 def _topic(value: object) -> str | None:
@@ -53,22 +50,18 @@ PARAMETERS = [
     *ACCESS_PARAMETERS,
     ParamSpec("discovery_period", 0.5, "seconds between checks for publishers and open pages", positive,
               read_only=True),
-    ParamSpec("niceness", 19, "CPU priority of this process, 0 (normal) .. 19 (lowest): a viewer must not slow "
-              "the monitor down", in_range(0, 19), read_only=True),
+    NICENESS,
     ParamSpec("diagnostics_period", 1.0, "seconds between the page's own status on /diagnostics (viewers, "
               "bad client messages; 0: none)", non_negative, read_only=True),
 ]
 
 
-class DashboardNode(Node):
+class DashboardNode(ServingNode):
     """Feeds LiveStatus from ROS and serves it; the 1 kHz streams only while a page is open."""
 
     def __init__(self) -> None:
-        super().__init__("dashboard")
-        values = declare(self, PARAMETERS)
-        problem = first_problem(PARAMETERS, values)
-        if problem:
-            raise StartupError(f"parameter {problem}")
+        super().__init__("dashboard", PARAMETERS)
+        values = self.values
         try:
             fusion, fusion_joints, source = load_fusion(str(values["model_info"]) or None)
         except (FileNotFoundError, ValueError) as exc:
@@ -82,22 +75,9 @@ class DashboardNode(Node):
         self.page = StatusPageServer(self.live, int(values["port"]), self.get_logger(), policy=policy,
                                      update_period_s=1.0 / float(values["update_rate_hz"]),
                                      sample_period_s=1.0 / float(values["fused_rate_hz"]))
-        self.streams = StreamNode(self)
-        try:
-            self.page.start()
-        except OSError as exc:
-            raise StartupError(f"cannot listen on 127.0.0.1:{values['port']}: {exc.strerror or exc}") from None
-        except FileNotFoundError as exc:
-            raise StartupError(str(exc)) from None
         self._label_subscription = None
         self._readers: dict[str, RawReader] = {}
-        self._reported: dict = {}
-        self.create_timer(float(values["discovery_period"]), self._on_discovery)
-        if float(values["diagnostics_period"]) > 0:
-            self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
-            self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
-        self._on_discovery()
-        lower_priority(int(values["niceness"]))  # after the servers started their threads
+        self.serve(self.page)
         self.get_logger().info(f"status page on http://127.0.0.1:{self.page.port}/ (fusion: {source})")
 
     def _on_discovery(self) -> None:
@@ -128,19 +108,11 @@ class DashboardNode(Node):
             "port": self.page.port, "label_messages": self.live.label_messages, "fused_unusable": sampler.unusable,
             "fused_problem": sampler.problem or "", "fusion": self.live.fusion_info["source"]}
         warn_on = ("problems", "fused_unusable", "sampling_errors", "update_errors", *INCIDENT_COUNTERS)
-        status = counters_status(f"{self.get_name()}: page", counters, self._reported, warn_on,
-                                 f"{counters['viewers']} viewer(s) on http://127.0.0.1:{self.page.port}/")
-        self._reported = counters
-        publish_status(self, self.diagnostics_pub, status)
-
-    def stop(self) -> None:
-        self.page.stop()
-        self.streams.destroy()
+        self.report("page", counters, warn_on, f"{counters['viewers']} viewer(s) on http://127.0.0.1:{self.page.port}/")
 
 
 def main(argv: list[str] | None = None) -> int:
-    handle_help("dashboard", __doc__.split("\n\n")[0], PARAMETERS, argv)
-    return run_node("dashboard", DashboardNode, argv, on_stop=lambda node: node.stop())
+    return run_dashboard("dashboard", __doc__, PARAMETERS, DashboardNode, argv)
 
 
 if __name__ == "__main__":

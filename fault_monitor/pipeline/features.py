@@ -43,7 +43,7 @@ class FeatureStage:
             self.filter.reset()
 
     def set_robot(self, robot: RobotModel) -> None:
-        """A new robot description: residuals start afresh with it."""
+        """Take a new robot description: residuals start afresh with it."""
         self.filter = ResidualFilter(robot, self.spec.residual)
         self.reset()
 

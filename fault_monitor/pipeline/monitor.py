@@ -95,10 +95,12 @@ class MonitorPipeline:
         return PipelineOutput()
 
     def tick(self, now_ns: int) -> PipelineOutput:
-        """Timer (any period): STALE verdicts, at most one per hop, once /joint_states has been silent for
-        stale_timeout. It writes the queue only when a stream left it waiting for a hop or more, or before
-        saying STALE: while messages flow, the hop boundaries write them, and a write costs the same for
-        one message as for fifty."""
+        """Timer (any period): STALE verdicts, one per hop, once /joint_states has been silent for stale_timeout.
+
+        It writes the queue only when a stream left it waiting for a hop or more, or before saying STALE:
+        while messages flow, the hop boundaries write them, and a write costs the same for one message as
+        for fifty.
+        """
         hop_ns = self.config.hop * SAMPLE_PERIOD_NS
         waiting = any(arrivals and now_ns - arrivals[0] >= hop_ns for _, arrivals in self._queued.values())
         out = self.flush() if waiting or self._silent(now_ns) else PipelineOutput()
@@ -155,8 +157,10 @@ class MonitorPipeline:
         return events
 
     def _count_stalls(self, counters, arrival: np.ndarray) -> None:
-        """Silences of stale_timeout or longer before or between these messages: the stream was away and came
-        back (a paused source whose stamps go on where they stopped leaves no other trace)."""
+        """Count silences of stale_timeout or longer before or between these messages (the stream came back).
+
+        A paused source whose stamps go on where they stopped leaves no other trace.
+        """
         times = np.concatenate(([counters.last_arrival_ns], arrival)) if counters.last_arrival_ns else arrival
         silences = np.diff(times) / 1e9
         away = silences[silences >= self.config.stale_timeout_s]
@@ -165,7 +169,7 @@ class MonitorPipeline:
             counters.longest_stall_s = max(counters.longest_stall_s, round(float(away.max()), 3))
 
     def _commands_follow(self) -> bool:
-        """The command stream is alive and close enough behind the states to wait for it."""
+        """Tell whether the command stream is alive and close enough behind the states to wait for it."""
         states, commands = self.streams["joint_states"].newest, self.streams["joint_commands"].newest
         return commands >= 0 and states - commands <= self.config.reference_timeout_s * 1000
 
@@ -211,7 +215,7 @@ class MonitorPipeline:
         return decisions
 
     def _newest_jump(self, j: int, boundary: int) -> float:
-        """The largest position jump of joint j in the newest hop (0 below the threshold)."""
+        """Return the largest position jump of joint j in the newest hop (0 below the threshold)."""
         if not self.features.active:
             return 0.0
         index = np.arange(boundary - self.config.hop + 1, boundary + 1)

@@ -85,7 +85,7 @@ class StreamBuffer:
 
     # -- writing ----------------------------------------------------------------------
     def write(self, rows: Rows, arrival_ns: np.ndarray) -> list[StreamEvent]:
-        """Accepted decoded messages (one name list) with their arrival times."""
+        """Accept decoded messages (one name list) with their arrival times; return the stream events."""
         c = self.counters
         n = rows.stamps_ns.shape[0]
         c.messages += n
@@ -210,7 +210,7 @@ class StreamBuffer:
         return self.values[field_name][index % self.capacity]
 
     def oldest(self) -> int:
-        """The oldest sample index stored in the current time base (-1: none)."""
+        """Return the oldest sample index stored in the current time base (-1: none)."""
         stored = self.index.max(axis=1)
         stored = stored[(stored >= 0) & (stored > self.newest - self.capacity)]
         return int(stored.min()) if stored.size else -1

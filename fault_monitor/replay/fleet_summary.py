@@ -17,7 +17,7 @@ from fault_monitor.scoring import ScoreReport
 
 
 def bag_summary(bag: str, report: ReplayReport, score: ScoreReport | None, base: Path | None) -> dict:
-    """What the fleet keeps of one replay."""
+    """Return what the fleet keeps of one replay."""
     out = {"bag": bag, "ok": True, "error": "", "report": f"{base}.report.md" if base else "",
            "seconds_of_data": round(report.seconds_of_data, 3), "wall_s": round(report.wall_s, 3),
            "hops": report.hops["total"], "truth": score is not None, "notes": len(report.notes),

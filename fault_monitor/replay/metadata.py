@@ -70,7 +70,7 @@ def _mcap(path: Path) -> tuple[dict[str, str], str]:
 
 
 def resolve_payload(requested: float | None, bag: Path, needed: bool) -> Payload:
-    """The payload the residual model is built with: --payload, else the bag's, else 0 (noted)."""
+    """Return the payload the residual model is built with: --payload, else the bag's, else 0 (noted)."""
     if requested is not None:
         return Payload(requested, "--payload")
     values, why = custom_data(bag)

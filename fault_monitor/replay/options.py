@@ -65,7 +65,7 @@ class ReplayOptions:
         return tuple(self.joints) or tuple(model_joints)
 
     def bag_names(self, monitored: tuple[str, ...]) -> tuple[str, ...]:
-        """The bag's name of each monitored joint (the pipeline's joints)."""
+        """Return the bag's name of each monitored joint (the pipeline's joints)."""
         inverse = {target: source for source, target in self.joint_map.items()}
         return tuple(inverse.get(name, name) for name in monitored)
 

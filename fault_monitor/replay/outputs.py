@@ -80,8 +80,10 @@ def prepare_directory(directory: Path, what: str, shown: Path | None = None, cre
 
 
 def output_bag(out: Path | None, stem: str) -> Path:
-    """The output .mcap of a single replay, checked; its directory is made when the writer opens
-    (a replay that fails before that leaves nothing behind)."""
+    """Return the output .mcap of a single replay, checked.
+
+    Its directory is made when the writer opens (a replay that fails before that leaves nothing behind).
+    """
     if out is not None and out.suffix == ".mcap":
         if out.is_dir():
             raise UsageError(f"--out {out}: a directory; name the output bag (x.mcap) or pass the directory "

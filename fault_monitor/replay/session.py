@@ -158,8 +158,10 @@ class OfflineSession:
 
 def robot_for(model: LoadedModel, monitored: tuple[str, ...], payload: Payload,
               calibration: Path | None = None) -> RobotModel | None:
-    """The robot model the residual input needs (the shipped URDF with the payload, and the arm's
-    identified dynamics when given), else None."""
+    """Return the robot model the residual input needs, else None.
+
+    The shipped URDF with the payload, and the arm's identified dynamics when given.
+    """
     if model.spec.kind != "residual":
         return None
     try:

@@ -31,7 +31,7 @@ WRAPPED_FACTORIES = ("create_timer", "create_subscription", "create_service")
 
 
 def failure_kind(exc: BaseException) -> str:
-    """'ZeroDivisionError at node.py:42 in _on_timer': what makes two failures the same."""
+    """Name what makes two failures the same, e.g. 'ZeroDivisionError at node.py:42 in _on_timer'."""
     frames = traceback.extract_tb(exc.__traceback__)
     where = f" at {frames[-1].filename.rsplit('/', 1)[-1]}:{frames[-1].lineno} in {frames[-1].name}" if frames else ""
     return f"{type(exc).__name__}{where}"
@@ -79,9 +79,12 @@ class CallbackGuard:
         self._last_summary = now
 
     def wrap(self, callback: Callable, service: bool = False) -> Callable:
-        """`callback` guarded, with the same arity where rclpy looks at it: a subscription callback
-        taking (message, message_info) must still bind two arguments and not one. A failed
-        service callback answers with its (default) response, so the client is not left waiting."""
+        """Return `callback` guarded, with the same arity where rclpy looks at it.
+
+        A subscription callback taking (message, message_info) must still bind two arguments and
+        not one. A failed service callback answers with its (default) response, so the client is
+        not left waiting.
+        """
         if getattr(callback, "guarded_by", None) is self:
             return callback
 
@@ -121,7 +124,7 @@ class CallbackGuard:
 
 
 def takes_message_info(callback: Callable) -> bool:
-    """rclpy's rule (Subscription.callback): one argument binds -> message only, else two -> with info."""
+    """Apply rclpy's rule (Subscription.callback): one argument binds -> message only, else two -> with info."""
     try:
         signature = inspect.signature(callback)
     except (TypeError, ValueError):

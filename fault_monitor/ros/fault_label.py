@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from fault_monitor.labels import CODES, HEALTHY, FaultLabel, get_label
+from fault_monitor.labels import CODES, FaultLabel, get_label
 from fault_monitor.ros.stamps import level_byte, stamp_text, to_time
 from fault_monitor.verdict import JointVerdict, Level
 
@@ -97,16 +97,14 @@ def fault_truth_message(entries: list[TruthEntry], hardware_id: str, stamp_ns: i
 
 
 def status_values(status) -> dict[str, str]:
-    """KeyValue list of a DiagnosticStatus (rclpy or rosbags object) as a dict."""
+    """Return the KeyValue list of a DiagnosticStatus (rclpy or rosbags object) as a dict."""
     return {kv.key: kv.value for kv in status.values}
 
 
 def labels_by_joint(msg) -> dict[str, FaultLabel | None]:
-    """Current label per joint from a /fault_label or /fault_truth message (None: no label)."""
+    """Return the current label per joint from a /fault_label or /fault_truth message (None: no label)."""
     out = {}
     for status in msg.status:
         code = status_values(status).get("label", "")
         out[status.name] = get_label(code) if code else None
     return out
-
-

@@ -32,7 +32,8 @@ TWINS = {"sensor_offset_after_onset": "F2 reads as F10 and F8 as F6 once the ons
 def static_offset_table(robot: RobotModel) -> dict[str, str]:
     """Per joint, from the model over sampled poses: the torque change a 1 degree sensor offset causes."""
     signature = offset_signatures(robot, poses=500)
-    return {f"offset_1deg_torque_{joint}": f"median {np.median(signature[:, j]):.4f} N m, max {signature[:, j].max():.4f}"
+    return {f"offset_1deg_torque_{joint}":
+            f"median {np.median(signature[:, j]):.4f} N m, max {signature[:, j].max():.4f}"
             + (" (never visible: the dynamics ignore this angle)" if signature[:, j].max() < 1e-4 else "")
             for j, joint in enumerate(robot.joints)}
 
@@ -84,8 +85,8 @@ class DiagnosticsTask:
         else:
             level, message = Level.OK, f"{rate:.0f} Hz"
         values = {"rate_hz": f"{rate:.1f}", "model_rate_hz": f"{MODEL_RATE_HZ:.0f}"}
-        values |= {k: v for k, v in c.as_dict().items() if k not in ("rejected", "first_arrival_ns",
-                                                                      "last_arrival_ns")}
+        values |= {k: v for k, v in c.as_dict().items()
+                   if k not in ("rejected", "first_arrival_ns", "last_arrival_ns")}
         values |= {f"rejected_{reason}": n for reason, n in c.rejected.items()}
         return _status(level, f"{self.node_name}: input {stream}", message, self.hardware_id, values)
 
@@ -156,4 +157,3 @@ class DiagnosticsTask:
         msg.header.stamp = to_time(stamp_ns)
         msg.status = self.statuses(now_ns)
         return msg
-

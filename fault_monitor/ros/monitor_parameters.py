@@ -48,7 +48,7 @@ PARAMETERS = [
               "local, robot_state_publisher's convention); used when robot_description is empty", read_only=True),
     ParamSpec("calibration", "", "the arm's identified dynamics (`calibrate` on a healthy bag, JSON); empty: the "
               "URDF's inertias with friction and armature below", read_only=True),
-    ParamSpec("payload_kg", 0.0, f"payload at the flange as configured on the controller, 0..rated_payload_kg",
+    ParamSpec("payload_kg", 0.0, "payload at the flange as configured on the controller, 0..rated_payload_kg",
               in_range(0.0, 1000.0), read_only=True),
     ParamSpec("rated_payload_kg", RATED_PAYLOAD_KG, "the arm's rated payload (a larger payload_kg is refused)",
               in_range(0.0, 1000.0), read_only=True),

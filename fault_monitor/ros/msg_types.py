@@ -37,7 +37,8 @@ def split_type_name(type_name: str) -> tuple[str, str]:
     """'sensor_msgs/msg/JointState' or 'sensor_msgs/JointState' -> ('sensor_msgs', 'JointState').
 
     MessageTypeError unless both parts are ROS identifiers (so neither can name a path or a
-    module outside a ROS interface package)."""
+    module outside a ROS interface package).
+    """
     if not isinstance(type_name, str) or not 0 < len(type_name) <= MAX_TYPE_NAME_LENGTH:
         shown = type_name[:40] + "..." if isinstance(type_name, str) and type_name else type_name
         raise MessageTypeError(f"not a message type name: {shown!r} (expected pkg/msg/Type, at most "
@@ -59,7 +60,7 @@ def split_type_name(type_name: str) -> tuple[str, str]:
 
 
 def message_class(type_name: str) -> type:
-    """The rclpy message class of 'pkg/msg/Type', imported only from an installed interface package."""
+    """Return the rclpy message class of 'pkg/msg/Type', imported only from an installed interface package."""
     return _message_class(*split_type_name(type_name))
 
 

@@ -89,7 +89,7 @@ class ParamSpec:
 
 
 def descriptor(spec: ParamSpec):
-    """The ParameterDescriptor of `spec`: description, type, read-only, range and constraints."""
+    """Return the ParameterDescriptor of `spec`: description, type, read-only, range and constraints."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.parameter import Parameter
 
@@ -111,7 +111,8 @@ def declare(node, specs: list[ParamSpec]) -> dict[str, object]:
     """Declare every spec on `node` with its descriptor; returns the values in effect.
 
     A value given at startup of the wrong type or outside the range raises StartupError
-    naming the parameter (the node refuses to start, no traceback)."""
+    naming the parameter (the node refuses to start, no traceback).
+    """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
     values = {}
@@ -136,14 +137,14 @@ def declare(node, specs: list[ParamSpec]) -> dict[str, object]:
 
 
 def type_name(value: object) -> str:
-    """The ROS parameter type of a default, as `ros2 param describe` names it (double, string[], ...)."""
+    """Return the ROS parameter type of a default, as `ros2 param describe` names it (double, string[], ...)."""
     from rclpy.parameter import Parameter
 
     return Parameter.Type.from_parameter_value(value).name.lower().replace("_array", "[]")
 
 
 def first_problem(specs: list[ParamSpec], values: dict[str, object]) -> str | None:
-    """The first invalid value among `values` as 'name: reason', or None."""
+    """Return the first invalid value among `values` as 'name: reason', or None."""
     by_name = {s.name: s for s in specs}
     for name, value in values.items():
         spec = by_name.get(name)
@@ -157,7 +158,8 @@ def first_problem(specs: list[ParamSpec], values: dict[str, object]) -> str | No
 def reject_reason(specs: list[ParamSpec], name: str, value: object) -> str | None:
     """Why `name := value` is refused at run time (unknown or invalid), or None.
 
-    rclpy's own parameters (use_sim_time) are accepted: rclpy checks their type and acts on them."""
+    rclpy's own parameters (use_sim_time) are accepted: rclpy checks their type and acts on them.
+    """
     spec = next((s for s in specs if s.name == name), None)
     if spec is None:
         return None if name in ROS_STANDARD_PARAMETERS else f"unknown parameter {name!r}"

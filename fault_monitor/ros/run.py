@@ -25,7 +25,7 @@ class StartupError(RuntimeError):
 
 
 def make_executor(kind: str = "events"):
-    """EventsExecutor ('events': measured far cheaper on 1 kHz streams) or SingleThreadedExecutor."""
+    """Return an EventsExecutor ('events': measured far cheaper on 1 kHz streams) or a SingleThreadedExecutor."""
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
 
@@ -44,7 +44,8 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
     Callbacks run under a CallbackGuard: a failing callback is logged and counted, and only
     `max_consecutive_failures` in a row stop the node. Returns 0 on a normal stop (or
     `exit_status(node)`, asked after `on_stop`), 1 when the callbacks kept failing, 2 when the
-    factory raises StartupError (its message printed)."""
+    factory raises StartupError (its message printed).
+    """
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException

@@ -37,7 +37,7 @@ def level_byte(level: int) -> bytes:
 
 
 def level_int(level: bytes | int) -> int:
-    """rclpy returns DiagnosticStatus.level as bytes; other readers give an int."""
+    """Return DiagnosticStatus.level as an int (rclpy gives bytes, other readers an int)."""
     if isinstance(level, (bytes, bytearray)):
         return level[0]
     return int(level)
