@@ -1,8 +1,7 @@
 """Inference backends of the DCNN, one thread: 6-window latency, per-window cost at batch 512, export cost.
 
-For the shipped model (models/dcnn.pt into DCNN(1024, 18, 10)) and for the likely new layout
-(DCNN(512, 36, 10), seeded random weights and BatchNorm statistics), every variant below runs
-the same inputs back to back on one thread:
+For the shipped model (models/dcnn.pt, its window and channels from models/dcnn.json), every
+variant below runs the same inputs back to back on one thread:
 - torch: the module as it is (what the pipeline runs today), also traced and frozen
   (torch.jit); the lean form (lowering.py) in eager mode with each form of the first
   convolution (phase-pooled, space-to-depth, strided), the default one traced and frozen,
@@ -22,6 +21,7 @@ sign(x) * log, the exportable one) on the shipped model's input.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import tempfile
 import time
@@ -45,22 +45,9 @@ LEVELS = ("ORT_ENABLE_BASIC", "ORT_ENABLE_EXTENDED", "ORT_ENABLE_ALL")
 
 
 def shipped_model() -> DCNN:
-    module = DCNN(1024, 18, 10)
+    meta = json.loads((REPO / "models" / "dcnn.json").read_text())
+    module = DCNN(meta["window"], meta["channels"], len(meta["labels"]))
     module.load_state_dict(torch.load(REPO / "models" / "dcnn.pt", map_location="cpu", weights_only=True))
-    return module.eval()
-
-
-def new_layout_model(seed: int = 0) -> DCNN:
-    """DCNN(512, 36, 10) with weights, normalisation and BatchNorm statistics drawn at random."""
-    torch.manual_seed(seed)
-    module = DCNN(512, 36, 10)
-    module.set_normalisation(torch.randn(36) * 0.01, torch.rand(36) * 0.05 + 0.002)
-    for m in module.modules():
-        if isinstance(m, torch.nn.BatchNorm1d):
-            m.running_mean.normal_(0, 0.2)
-            m.running_var.uniform_(0.2, 2.0)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.normal_(0, 0.1)
     return module.eval()
 
 
@@ -270,7 +257,7 @@ def main() -> None:
     runtime, missing = import_runtime()
     rows, facts = [], {"onnxruntime": getattr(runtime, "__version__", f"missing: {missing}"),
                        "torch": torch.__version__}
-    for name, module in (("shipped", shipped_model()), ("new layout 36x512", new_layout_model())):
+    for name, module in (("shipped", shipped_model()),):
         print(f"{name}: DCNN({module.window}, {module.in_channels}, 10)", flush=True)
         model_rows, model_facts = measure_model(name, module, runtime, args.repeats, not args.no_compile)
         rows += model_rows

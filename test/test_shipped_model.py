@@ -16,12 +16,17 @@ from fault_monitor.model_io import load_model
 from sim_joint.generate_dataset import generate
 
 UNSEEN_SEED = 20261212  # never used to generate training data (the shipped model: seed 1)
+UNSEEN_EPISODES = 30
 
-# Measured with the shipped model on these 30 episodes: 95.0 % of windows right, 79.4 % of the
-# faulty joints' windows given some fault label. The test guards against a regression below
-# that. The issue's target (>= 98 %) is NOT met: README "What we learned" and models/README.md.
-MIN_WINDOW_ACCURACY = 0.93
-MIN_FAULT_DETECTION = 0.75
+# Measured with the shipped model on these 30 episodes (observable balanced 96.5 %, set accuracy 97.0 % at a
+# mean set size 1.20, balanced 85.1 %, healthy windows 98.4 % F10); the test guards against a
+# regression below them, less a margin. The issue's targets and where they are missed: README
+# "Targets: met and missed" and models/README.md.
+MIN_OBSERVABLE_BALANCED = 0.93
+MIN_SET_ACCURACY = 0.94
+MAX_MEAN_SET_SIZE = 1.30
+MIN_BALANCED = 0.80
+MIN_HEALTHY_RECALL = 0.97
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +38,7 @@ def test_shipped_model_is_small_and_described(model):
     assert (REPO / "models" / "dcnn.pt").stat().st_size < 5e6
     meta = json.loads((REPO / "models" / "dcnn.json").read_text())
     assert meta["protocol"] == "generalization" and meta["dataset"]["seed"] != UNSEEN_SEED
+    assert meta["input"]["kind"] == "residual" and model.spec.kind == "residual"
     assert meta["metrics"]["test"]["accuracy"] > 0.5
     assert (REPO / "models" / "README.md").exists()
 
@@ -40,16 +46,21 @@ def test_shipped_model_is_small_and_described(model):
 @pytest.fixture(scope="module")
 def unseen(tmp_path_factory):
     root = tmp_path_factory.mktemp("unseen")
-    generate("generalization", root / "d", seed=UNSEEN_SEED, num_episodes=30, progress=False)
+    # No plant/model mismatch here, so no identification run: the URDF is the plant.
+    generate("generalization", root / "d", seed=UNSEEN_SEED, num_episodes=UNSEEN_EPISODES, progress=False,
+             calibration=False)
     return root / "d"
 
 
 def test_accuracy_on_a_generalization_dataset_never_used_in_training(model, unseen):
     summary, windows, predicted = evaluate(model, unseen, split="all", hop=128)
-    assert summary["accuracy"] >= MIN_WINDOW_ACCURACY, summary["accuracy"]
-    faults = windows.label != HEALTHY.index
-    detected = (predicted[faults] != HEALTHY.index).mean()   # any fault label on a faulty joint
-    assert detected >= MIN_FAULT_DETECTION, detected
+    seen = summary["observability"]
+    assert seen["observable_balanced_accuracy"] >= MIN_OBSERVABLE_BALANCED, seen
+    assert seen["set_accuracy"] >= MIN_SET_ACCURACY, seen
+    assert seen["mean_set_size"] <= MAX_MEAN_SET_SIZE, seen
+    assert summary["balanced_accuracy"] >= MIN_BALANCED, summary["balanced_accuracy"]
+    healthy = windows.truth == HEALTHY.index
+    assert (predicted[healthy] == HEALTHY.index).mean() >= MIN_HEALTHY_RECALL
 
 
 def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):

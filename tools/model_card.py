@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fault_monitor.metrics import confusion_table, per_class_table, script_lines
+from fault_monitor.metrics import confusion_table, hidden_share_table, per_class_table, script_lines
 from fault_monitor.resources import SOURCE_ROOT as REPO
 
 
@@ -69,6 +69,10 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
                   *script_lines(evaluation, evaluation.get("observability")), "",
                   "Fault recall by joint: " + ", ".join(f"{j} {100 * v:.1f} %" for j, v in
                                                         evaluation["fault_recall_by_joint"].items()), ""]
+        by_joint = (evaluation.get("observability") or {}).get("hidden_share_by_joint")
+        if by_joint:
+            lines += ["Per joint, the % of each fault class's windows that the physics cannot tell from a twin "
+                      "(observability.py, on the same windows):", "", hidden_share_table(by_joint), ""]
     lines += [extra.strip(), ""]
     return "\n".join(lines)
 
