@@ -114,7 +114,10 @@ def wait_for_labels(watch: Watch, after: float, procs, timeout: float = 60.0) ->
     ok = wait_for(lambda: found() is not None or any(p.poll() is not None for p in procs), timeout, 0.1)
     for p in procs:
         assert p.poll() is None, f"{p.args[0]} exited with {p.returncode}"
-    assert ok and found() is not None, "no labelled /fault_label within the wait"
+    latest = watch.after(after)[-1:]
+    assert ok and found() is not None, (
+        f"no labelled /fault_label within the wait; {len(watch.after(after))} messages, the latest: "
+        f"{[(m.labels, m.states) for m in latest]}")
     return found()
 
 

@@ -97,3 +97,12 @@ def test_a_visible_offset_is_not_latched():
     t = Tracker(1, debounce=3, confidence_threshold=0.6)
     d = feed(t, ["F2", "F2", "F2"], VISIBLE, jump=JUMP)
     assert d[-1].label is get_label("F2") and not d[-1].latched
+
+
+def test_a_frozen_encoder_that_recovers_is_not_latched_as_an_offset():
+    t = Tracker(1, debounce=3, confidence_threshold=0.6)
+    assert feed(t, ["F3"] * 3, VISIBLE)[-1].label is get_label("F3")
+    d = feed(t, ["F2"] * 3, ONSET, jump=JUMP, start=3)          # the reading catches up with the joint
+    assert d[-1].label is get_label("F2") and not d[-1].latched
+    d = feed(t, ["F10"] * 3, SHOULDER, start=6)                  # the jump has left the window
+    assert d[-1].label is get_label("F10") and not d[-1].latched

@@ -15,6 +15,8 @@ it: while the windows say the twin, the label stays. The latch clears
     twin (another fault) for `debounce` hops;
   - on a restart of the data source, or on request (`clear_latches`, the monitor's
     ~/clear_latched service).
+It never latches an offset that follows a sensor malfunction: a frozen encoder that recovers
+jumps to the joint's true position, which looks like an offset's onset and is not one.
 """
 
 from __future__ import annotations
@@ -86,8 +88,9 @@ class Tracker:
         else:
             track.run = 0
         if track.run >= self.debounce and said is not track.current:
+            previous = track.current
             track.current, track.since_ns = said, stamp_ns
-            self._maybe_latch(track, hidden)
+            self._maybe_latch(track, hidden, previous)
         if track.latched is not None and track.current is not track.latched:
             track.latched = None   # another fault, agreed on for `debounce` windows
         state = (State.SENSOR_ONLY if not commands else State.CLASSIFIED) if confident else State.LOW_CONFIDENCE
@@ -109,10 +112,12 @@ class Tracker:
                 track.candidate, track.run = None, 0
         track.last_jump = jump
 
-    def _maybe_latch(self, track: JointTrack, hidden: np.ndarray) -> None:
+    def _maybe_latch(self, track: JointTrack, hidden: np.ndarray, previous: FaultLabel | None) -> None:
         label = track.current
         if label is None or label.sensor is not FaultKind.OFFSET:
             return
+        if previous is not None and previous.sensor is FaultKind.MALFUNCTION:
+            return   # the jump is a frozen encoder catching up with the joint (it recovered), not an onset
         if hidden[5]:   # the offset will be invisible once its onset leaves the window
             track.latched, track.latched_jump = label, track.last_jump
 
