@@ -61,14 +61,20 @@ def get_request(port: int, path: str = "/", host: str | None = None, origin: str
     return ("\r\n".join(lines) + "\r\n\r\n").encode()
 
 
-def exchange(port: int, request: bytes, timeout: float = 10.0) -> bytes:
-    """Send `request` and read until the server closes (or `timeout`): the whole response."""
+def exchange(port: int, request: bytes, timeout: float = 10.0, headers_only: bool = False) -> bytes:
+    """Send `request` and read until the server closes (or `timeout`): the whole response.
+
+    headers_only: stop once the response's headers are in (an accepted WebSocket upgrade stays
+    open and streams, so it would otherwise be read until the timeout).
+    """
     with socket.create_connection(("127.0.0.1", port), timeout=timeout) as sock:
         sock.sendall(request)
         chunks = []
         try:
             while chunk := sock.recv(65536):
                 chunks.append(chunk)
+                if headers_only and b"\r\n\r\n" in b"".join(chunks):
+                    break
         except (socket.timeout, ConnectionResetError):
             pass
     return b"".join(chunks)

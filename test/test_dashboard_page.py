@@ -26,6 +26,7 @@ from conftest import REPO, Processes, executable, wait_for
 from dashboard_wire import body_of, exchange, get_request, status_code, upgrade_request
 from model_fixtures import monitor_model, trained_model
 
+from fault_monitor.dashboards.incidents import SUMMARY_PERIOD_S
 from fault_monitor.dashboards.status_page_server import STATIC_DIR
 from fault_monitor.model_io import default_model_path
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
@@ -163,13 +164,16 @@ def test_other_sites_and_rebinding_pages_are_refused_and_counted_on_diagnostics(
     assert status_code(exchange(port, upgrade_request(port, "/ws", origin="https://evil.example",
                                                       subprotocol=None))) == 403
     own_page = exchange(port, upgrade_request(port, "/ws", origin=f"http://localhost:{port}", subprotocol=None),
-                        timeout=2)
+                        timeout=2, headers_only=True)
     assert status_code(own_page) == 101
     values = page_status_on_diagnostics(stack["domain"], lambda v: int(v.get("refused_origin", 0)) >= 1)
     assert int(values["refused_host"]) >= 1 and int(values["refused_capacity"]) == 0
     assert "open_connections" in values and "idle_closed" in values and "protocol_errors" in values
-    log = Processes.output(stack["page"])
-    assert "evil.example" in log and "Traceback" not in log   # the first refusal, with its reason
+    # The refusal, with its reason: at once if it is the server's first incident, else in the summary line
+    # that the incident log writes at most once per SUMMARY_PERIOD_S (an earlier test had the first one).
+    assert wait_for(lambda: "evil.example" in Processes.output(stack["page"]), SUMMARY_PERIOD_S + 5), \
+        Processes.output(stack["page"])
+    assert "Traceback" not in Processes.output(stack["page"])
 
 
 class HeadlessChromium:

@@ -297,7 +297,11 @@ def test_fault_label_and_diagnostics_for_rqt_and_late_joiners(rclpy_context, ros
         node.create_subscription(DiagnosticArray, "/fault_label", late.append, FAULT_LABEL_QOS)
         assert wait_for(lambda: sum(time_ns(m.header.stamp) <= joined_ns for m in late) >= min(40, LABEL_HISTORY), 10)
         stamps = [time_ns(m.header.stamp) for m in late]
-        assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+        assert stamps == sorted(stamps)
+        # One message per hop; STALE ones (before the first sample, or during a silence) carry the newest
+        # sensor time seen, so only the classified hops' stamps are unique.
+        hops = [time_ns(m.header.stamp) for m in late if not all(level_int(s.level) == 3 for s in m.status)]
+        assert hops and len(set(hops)) == len(hops)
     finally:
         tools.close()
         node.destroy_node()

@@ -15,7 +15,8 @@ monitored joint:
                table in /diagnostics says where healthy and an offset look alike);
                latched: "true" when the label is an offset seen at its onset and invisible
                since (pipeline/tracker.py says how the latch clears)
-header.stamp is the sensor time of the window's last sample. Stamps in values are
+header.stamp is the sensor time of the window's last sample (STALE messages: the newest sample
+seen, 0 before the first, so they may repeat a stamp). Stamps in values are
 "<sec>.<nanosec:09d>" strings; probabilities and confidence have 4 decimals.
 
 /fault_truth (published by `sim_joint`, in bags), one DiagnosticStatus per joint:
