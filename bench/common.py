@@ -17,7 +17,6 @@ RESULTS = REPO / "results"
 BIN = Path(sys.executable).parent
 os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-sys.path.insert(0, str(REPO))
 
 from fault_monitor import processes  # noqa: E402
 from fault_monitor.host import cpu_description  # noqa: E402

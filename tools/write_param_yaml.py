@@ -7,11 +7,9 @@ test/test_config.py fails when the files and the tables disagree.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
 YAML_NODES = ("sim_joint", "monitor")
 DOC = REPO / "docs" / "parameters.md"
