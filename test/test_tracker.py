@@ -102,7 +102,12 @@ def test_a_visible_offset_is_not_latched():
 def test_a_frozen_encoder_that_recovers_is_not_latched_as_an_offset():
     t = Tracker(1, debounce=3, confidence_threshold=0.6)
     assert feed(t, ["F3"] * 3, VISIBLE)[-1].label is get_label("F3")
-    d = feed(t, ["F2"] * 3, ONSET, jump=JUMP, start=3)          # the reading catches up with the joint
+    feed(t, ["F10"] * 3, VISIBLE, start=3)                       # healed: briefly healthy ...
+    d = feed(t, ["F2"] * 3, ONSET, jump=JUMP, start=6)          # ... then the reading's catch-up jump
     assert d[-1].label is get_label("F2") and not d[-1].latched
-    d = feed(t, ["F10"] * 3, SHOULDER, start=6)                  # the jump has left the window
+    d = feed(t, ["F10"] * 3, SHOULDER, start=9)                  # the jump has left the window
     assert d[-1].label is get_label("F10") and not d[-1].latched
+    later = Tracker(1, debounce=3, confidence_threshold=0.6)     # long after a malfunction: an onset again
+    feed(later, ["F3"] * 3, VISIBLE)
+    feed(later, ["F10"] * 60, VISIBLE, start=3)
+    assert feed(later, ["F2"] * 3, ONSET, jump=JUMP, start=63)[-1].latched

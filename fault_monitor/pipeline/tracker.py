@@ -15,8 +15,9 @@ it: while the windows say the twin, the label stays. The latch clears
     twin (another fault) for `debounce` hops;
   - on a restart of the data source, or on request (`clear_latches`, the monitor's
     ~/clear_latched service).
-It never latches an offset that follows a sensor malfunction: a frozen encoder that recovers
-jumps to the joint's true position, which looks like an offset's onset and is not one.
+It never latches an offset within RECOVERY_NS (2 s) of a sensor-malfunction label: a frozen
+encoder that recovers jumps to the joint's true position, which looks like an offset's onset
+and is not one.
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ from fault_monitor.observability import ambiguity_set, canonical
 from fault_monitor.verdict import State
 
 
+RECOVERY_NS = 2_000_000_000   # after a sensor-malfunction label, a jump is the encoder recovering
+
+
 @dataclass
 class JointTrack:
     current: FaultLabel | None = None
@@ -40,6 +44,7 @@ class JointTrack:
     latched: FaultLabel | None = None
     latched_jump: float = 0.0              # the onset jump that the latch belongs to (rad)
     last_jump: float = 0.0                 # the latest significant jump (rad)
+    malfunction_ns: int | None = None      # the latest hop whose label was a sensor malfunction
 
 
 @dataclass(frozen=True)
@@ -87,10 +92,11 @@ class Tracker:
             track.candidate, track.run = said, 1
         else:
             track.run = 0
+        if track.current is not None and track.current.sensor is FaultKind.MALFUNCTION:
+            track.malfunction_ns = stamp_ns
         if track.run >= self.debounce and said is not track.current:
-            previous = track.current
             track.current, track.since_ns = said, stamp_ns
-            self._maybe_latch(track, hidden, previous)
+            self._maybe_latch(track, hidden, stamp_ns)
         if track.latched is not None and track.current is not track.latched:
             track.latched = None   # another fault, agreed on for `debounce` windows
         state = (State.SENSOR_ONLY if not commands else State.CLASSIFIED) if confident else State.LOW_CONFIDENCE
@@ -112,11 +118,11 @@ class Tracker:
                 track.candidate, track.run = None, 0
         track.last_jump = jump
 
-    def _maybe_latch(self, track: JointTrack, hidden: np.ndarray, previous: FaultLabel | None) -> None:
+    def _maybe_latch(self, track: JointTrack, hidden: np.ndarray, stamp_ns: int) -> None:
         label = track.current
         if label is None or label.sensor is not FaultKind.OFFSET:
             return
-        if previous is not None and previous.sensor is FaultKind.MALFUNCTION:
+        if track.malfunction_ns is not None and stamp_ns - track.malfunction_ns <= RECOVERY_NS:
             return   # the jump is a frozen encoder catching up with the joint (it recovered), not an onset
         if hidden[5]:   # the offset will be invisible once its onset leaves the window
             track.latched, track.latched_jump = label, track.last_jump
