@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -23,6 +24,14 @@ os.environ.setdefault("FAULT_MONITOR_CACHE_DIR", tempfile.mkdtemp(prefix="fault_
 
 from fault_monitor import processes as child_processes  # noqa: E402
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id  # noqa: E402
+
+
+def load_script(path: Path):
+    """Import a script of the repository (tools/, dashboards/: folders of scripts, not packages) by its path."""
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def executable(name: str) -> str:

@@ -1,23 +1,13 @@
 """config/*.yaml hold exactly the nodes' declared defaults and load as ROS parameter files;
 docs/parameters.md is the tables' current rendering."""
 
-import importlib.util
 import subprocess
 
 import yaml
 
-from conftest import REPO
+from conftest import REPO, load_script
 
-
-def load_tool(name: str):
-    """Import tools/<name>.py by its path (tools/ is a folder of scripts, not a package)."""
-    spec = importlib.util.spec_from_file_location(name, REPO / "tools" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-write_param_yaml = load_tool("write_param_yaml")
+write_param_yaml = load_script(REPO / "tools" / "write_param_yaml.py")
 
 
 def test_param_files_match_the_parameter_tables():

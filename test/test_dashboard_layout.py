@@ -1,25 +1,21 @@
 """dashboards/fault_monitor.json: generated, complete, and every message path names a real field."""
 
-import importlib.util
 import json
 import re
-from pathlib import Path
 
 import pytest
+
+from conftest import REPO, load_script
 
 from fault_monitor.dashboards.streams import DEFAULT_TOPICS, KNOWN_TYPES
 from fault_monitor.labels import CODES
 from fault_monitor.ros.msg_types import message_class
 
-REPO = Path(__file__).resolve().parent.parent
 LAYOUT = REPO / "dashboards" / "fault_monitor.json"
 
 
 def load_generator():
-    spec = importlib.util.spec_from_file_location("make_layout", REPO / "dashboards" / "make_layout.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(REPO / "dashboards" / "make_layout.py")
 
 
 @pytest.fixture(scope="module")
