@@ -30,8 +30,12 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 
 venv: $(STAMP)
 
+# Tests in PYTEST_WORKERS processes (pytest-xdist), each file in one of them so that its module
+# fixtures are built once; every test claims its own ROS domain and binds port 0.
+# PYTEST_WORKERS=0: all in one process.
+PYTEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -ra $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -ra -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 demo: $(STAMP)
 	$(BIN)/demo --duration $(DURATION)
@@ -57,11 +61,17 @@ bench: $(STAMP) $(GENERALIZATION)
 	$(BIN)/python bench/bench_inference.py
 
 # The classifier comparison and the N1 sweep (results/compare_*.md, seeds_dcnn.md, window_sweep.md).
-# Hours on 2 cores; resumable (finished runs are cached under data/bench_cache/).
-compare: $(STAMP) $(GENERALIZATION)
+# Hours on 2 cores; resumable (finished runs are cached under data/bench_cache/). Its generalization
+# data: the first 300 of the shipped model's 800 episodes (same seed, mismatch and split rule).
+COMPARE_GENERALIZATION := data/generalization_300
+$(COMPARE_GENERALIZATION)/dataset.json: | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 800 --limit 300 --seed 1 --mismatch 0.1 \
+		--out $(COMPARE_GENERALIZATION)
+compare: $(STAMP) $(COMPARE_GENERALIZATION)/dataset.json
 	test -f data/paper/dataset.json || $(BIN)/generate_dataset --protocol paper --seed 1 --out data/paper
-	$(BIN)/python bench/compare_methods.py --stage all
-	$(BIN)/python bench/sweep_window.py
+	$(BIN)/python bench/compare_methods.py --stage all --generalization-data $(COMPARE_GENERALIZATION) \
+		--seed-protocols paper generalization
+	$(BIN)/python bench/sweep_window.py --data $(COMPARE_GENERALIZATION)
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
 MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0

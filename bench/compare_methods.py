@@ -51,6 +51,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--generalization-data", type=Path, default=REPO / "data/generalization")
     parser.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS))
     parser.add_argument("--seed-protocols", nargs="+", choices=list(PROTOCOL_HOP), default=["paper"])
+    parser.add_argument("--seeds", type=int, default=10,
+                        help="the seeds stage trains seeds 0 .. SEEDS-1 (default 10, the seed paper's count)")
     parser.add_argument("--variant-protocols", nargs="+", choices=list(PROTOCOL_HOP), default=list(PROTOCOL_HOP))
     parser.add_argument("--noise-protocols", nargs="+", choices=list(PROTOCOL_HOP), default=list(PROTOCOL_HOP))
     parser.add_argument("--baseline-epochs", type=int, default=None,
@@ -62,7 +64,10 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--cache", type=Path, default=None,
                         help="default data/bench_cache (quick: data/bench_quick/cache)")
     parser.add_argument("--workers", type=int, default=2, help="processes building the windows' signals")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                                                     ("max_per_class", args.baseline_max_per_class)) if v is not None}
     settings = default_settings(REPO, args.quick, paper_data=args.paper_data,
                                 generalization_data=args.generalization_data, methods=tuple(args.methods),
-                                seed_protocols=tuple(args.seed_protocols),
+                                seed_protocols=tuple(args.seed_protocols), seeds=args.seeds,
                                 variant_protocols=tuple(args.variant_protocols),
                                 noise_protocols=tuple(args.noise_protocols), baseline=baseline,
                                 workers=args.workers)

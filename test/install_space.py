@@ -7,11 +7,13 @@ venv's editable install cannot supply what the build left out.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
 import subprocess
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,14 +99,36 @@ class InstallSpace:
         return self.python(str(self.lib / executable), *args, env=env)
 
 
+@contextmanager
+def built_once(tmp_path_factory, name: str):
+    """Yield (directory, done): the directory a build of `name` goes to and whether it is built already.
+
+    Under pytest-xdist every worker has its own basetemp below one shared directory: the first
+    worker to get here builds while the others wait on the lock, then they all use its result.
+    """
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
+    directory, stamp = root / name, root / f"{name}.built"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = stamp.exists()
+        if not done:   # a clean start, also after a caller whose build failed
+            shutil.rmtree(directory, ignore_errors=True)
+            directory.mkdir()
+        yield directory, done
+        stamp.touch()   # not reached when the build's assertion failed: the next caller tries again
+
+
 def colcon_install(tmp_path_factory) -> InstallSpace:
     """Build a copy of the sources with colcon, without --symlink-install; built once per session."""
     if "colcon" not in _built:
-        ws = tmp_path_factory.mktemp("colcon_ws")
-        copy_sources(ws / "src" / PACKAGE)
-        build = subprocess.run([str(VENV / "bin" / "colcon"), "build", "--base-paths", "src"], cwd=ws,
-                               capture_output=True, text=True, timeout=600, env=_build_env())
-        assert build.returncode == 0, build.stdout + build.stderr
+        with built_once(tmp_path_factory, "colcon_ws") as (ws, done):
+            if not done:
+                copy_sources(ws / "src" / PACKAGE)
+                build = subprocess.run([str(VENV / "bin" / "colcon"), "build", "--base-paths", "src"], cwd=ws,
+                                       capture_output=True, text=True, timeout=600, env=_build_env())
+                assert build.returncode == 0, build.stdout + build.stderr
         _built["colcon"] = InstallSpace(ws / "install")
     return _built["colcon"]  # type: ignore[return-value]
 
@@ -127,25 +151,31 @@ class WheelInstall:
 def wheel_install(tmp_path_factory) -> WheelInstall:
     """Build a wheel from a copy of the sources and install it with pip into a fresh prefix; built once."""
     if "wheel" not in _built:
-        base = tmp_path_factory.mktemp("wheel")
-        src = copy_sources(base / "src")
-        pip = [str(VENV / "bin" / "python"), "-m", "pip", "--disable-pip-version-check", "--no-input"]
-        built = subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(base / "dist"), str(src)],
-                               cwd=base, capture_output=True, text=True, timeout=600, env=_build_env())
-        assert built.returncode == 0, built.stdout + built.stderr
-        wheels = list((base / "dist").glob("*.whl"))
-        assert len(wheels) == 1, wheels
-        prefix = base / "prefix"
-        # The base interpreter's pip with --ignore-installed: pip run from the venv would first
-        # uninstall the venv's own (editable) fault_monitor, breaking every other process using it.
-        base_pip = [getattr(sys, "_base_executable", sys.executable), *pip[1:]]
-        installed = subprocess.run([*base_pip, "install", "--no-deps", "--no-index", "--ignore-installed", "--prefix",
-                                    str(prefix), str(wheels[0])], cwd=base, capture_output=True, text=True,
-                                   timeout=300, env=_build_env())
-        assert installed.returncode == 0, installed.stdout + installed.stderr
-        assert "Uninstalling" not in installed.stdout, installed.stdout
-        _built["wheel"] = WheelInstall(prefix)
+        with built_once(tmp_path_factory, "wheel") as (base, done):
+            if not done:
+                _build_and_install_wheel(base)
+        _built["wheel"] = WheelInstall(base / "prefix")
     return _built["wheel"]  # type: ignore[return-value]
+
+
+def _build_and_install_wheel(base: Path) -> None:
+    """Build the wheel into base/dist and pip-install it into base/prefix."""
+    src = copy_sources(base / "src")
+    pip = [str(VENV / "bin" / "python"), "-m", "pip", "--disable-pip-version-check", "--no-input"]
+    built = subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(base / "dist"), str(src)],
+                           cwd=base, capture_output=True, text=True, timeout=600, env=_build_env())
+    assert built.returncode == 0, built.stdout + built.stderr
+    wheels = list((base / "dist").glob("*.whl"))
+    assert len(wheels) == 1, wheels
+    prefix = base / "prefix"
+    # The base interpreter's pip with --ignore-installed: pip run from the venv would first
+    # uninstall the venv's own (editable) fault_monitor, breaking every other process using it.
+    base_pip = [getattr(sys, "_base_executable", sys.executable), *pip[1:]]
+    installed = subprocess.run([*base_pip, "install", "--no-deps", "--no-index", "--ignore-installed", "--prefix",
+                                str(prefix), str(wheels[0])], cwd=base, capture_output=True, text=True,
+                               timeout=300, env=_build_env())
+    assert installed.returncode == 0, installed.stdout + installed.stderr
+    assert "Uninstalling" not in installed.stdout, installed.stdout
 
 
 def _build_env() -> dict[str, str]:

@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO, load_script
 
 from fault_monitor.comparison.noise import add_input_noise, stream_noise_windows
 from fault_monitor.comparison.runs import find_run
 from fault_monitor.comparison.scores import ceiling, figures
 from fault_monitor.comparison.settings import Settings, load_average
-from fault_monitor.comparison.stages import combined_report, stage_methods
+from fault_monitor.comparison.stages import combined_report, stage_methods, stage_seeds
 from fault_monitor.comparison.store import WindowStore
 from fault_monitor.dataset import append_index, write_episode, write_header
 from fault_monitor.labels import CODES
@@ -65,7 +66,8 @@ def test_a_stage_trains_caches_and_reports(settings, store):
     stage_methods(settings, store, "paper", time.perf_counter(), load_average())
     assert (run.directory / "result.json").stat().st_mtime_ns == written
     combined_report(settings, store, time.perf_counter(), load_average())
-    assert "| SVM (e) |" in (settings.results / "compare_methods.md").read_text()
+    combined = (settings.results / "compare_methods.md").read_text()
+    assert "| SVM (e) |" in combined and "generalization: no dataset" in combined
     rows = (settings.results / "compare_paper.csv").read_text().splitlines()
     assert rows[0].startswith("protocol,method,input") and len(rows) == 4
 
@@ -111,3 +113,18 @@ def test_stream_noise_recomputes_the_front_end_from_the_raw_streams(settings, st
     # the indicator channels (frozen flags aside, which noise on the velocity clears) are untouched
     onehot = sample.spec.indicator_channels[-7:]
     assert np.array_equal(noisy[:, onehot], clean[:, onehot])
+
+
+def test_the_seeds_stage_trains_as_many_seeds_as_asked(settings, store):
+    stage_seeds(replace(settings, seeds=2), store, time.perf_counter(), load_average())
+    text = (settings.results / "seeds_dcnn.md").read_text()
+    assert "DCNN from 2 random initialisations" in text and "training seeds [0, 1]" in text
+    rows = (settings.results / "seeds_dcnn.csv").read_text().splitlines()
+    assert len(rows) == 3 and all(find_run(settings, store, "paper", "DCNN", seed=s) for s in (0, 1))
+
+
+def test_the_cli_refuses_fewer_than_one_seed(capsys):
+    cli = load_script(REPO / "bench" / "compare_methods.py")
+    with pytest.raises(SystemExit):
+        cli.parse(["--stage", "seeds", "--seeds", "0"])
+    assert "--seeds must be at least 1, got 0" in capsys.readouterr().err

@@ -69,6 +69,7 @@ class Settings:
     quick: bool = False
     methods: tuple[str, ...] = tuple(METHODS)
     seed_protocols: tuple[str, ...] = ("paper",)
+    seeds: int = 10                                    # the seeds stage's training seeds: 0 .. seeds - 1
     variant_protocols: tuple[str, ...] = tuple(PROTOCOL_HOP)
     noise_protocols: tuple[str, ...] = tuple(PROTOCOL_HOP)
     baseline: dict = field(default_factory=lambda: dict(BASELINE_RECIPE))   # TrainConfig overrides: ANN, LeNet-5, LSTM

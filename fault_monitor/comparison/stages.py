@@ -116,6 +116,18 @@ def previous_rows(settings: Settings) -> dict[tuple[str, str], dict]:
         return {(row["protocol"], row["method"]): row for row in csv.DictReader(f)}
 
 
+def generalization_text(store: WindowStore) -> str:
+    """What the generalization dataset is, from its header (its size and mismatch vary with the command)."""
+    if not store.available("generalization"):
+        return "no dataset"
+    d = store.identity("generalization")
+    mismatch = d["mismatch"] or {}
+    texts = {"uniform": f"plant/model mismatch drawn in 0-{100 * mismatch.get('max', 0):g} %",
+             "fixed": f"{100 * (mismatch.get('magnitude') or 0):g} % plant/model mismatch"}
+    drawn = texts.get(mismatch.get("mode"), "no mismatch")
+    return f"{d['episodes']} episodes ({d['path']}, seed {d['seed']}) with {drawn}"
+
+
 def combined_report(settings: Settings, store: WindowStore, started: float, load: str) -> None:
     """results/compare_methods.{csv,md}: both protocols side by side, from the cached runs (nothing is trained)."""
     runs = {p: dict(method_runs(settings, store, p, train=False)) if store.available(p) else {} for p in PROTOCOL_HOP}
@@ -125,9 +137,9 @@ def combined_report(settings: Settings, store: WindowStore, started: float, load
     previous = previous_rows(settings)
     notes = [f"Every method on input {INPUTS[NEW_INPUT].text}, N1 = {DEFAULT_WINDOW}, training seed 0, the "
              "same windows for every method; DCNN (c) on the previous shipped input, same N1 and data. Paper: 60 "
-             "fixed conditions, hop 29, windows split 70/20/10 at random (leaks); generalization: 800 episodes with "
-             "10 % plant/model mismatch, hop 64, split by episode. Figures against the injected truth on the test "
-             "split; observable and set figures as in compare_paper.md. 'previous': results/previous/"
+             f"fixed conditions, hop 29, windows split 70/20/10 at random (leaks); generalization: "
+             f"{generalization_text(store)}, hop 64, split by episode. Figures against the injected truth on the "
+             "test split; observable and set figures as in compare_paper.md. 'previous': results/previous/"
              "compare_methods.md, input (c), N1 = 1024, made 2026-12-12 on the previous simulator (before the "
              "1 ms RK4 step and the mismatch), so it compares only roughly.", "",
              "Per-protocol details (recipes, costs, joints, ceiling): compare_paper.md, compare_generalization.md."]
@@ -174,7 +186,7 @@ def stage_variants(settings: Settings, store: WindowStore, started: float, load:
 
 
 def stage_seeds(settings: Settings, store: WindowStore, started: float, load: str) -> None:
-    seeds = range(3) if settings.quick else range(10)
+    seeds = range(min(3, settings.seeds) if settings.quick else settings.seeds)
     runs = {p: [train_run(settings, store, p, "DCNN", seed=s) for s in seeds] for p in settings.seed_protocols}
     write_csv(settings.results / "seeds_dcnn.csv", [run_row(r) for p in runs for r in runs[p]])
     notes = [f"DCNN, input {INPUTS[NEW_INPUT].text}, N1 = {DEFAULT_WINDOW}, training seeds {list(seeds)} (the "
@@ -182,7 +194,8 @@ def stage_seeds(settings: Settings, store: WindowStore, started: float, load: st
              "every one of its 10 trainings above 99 %, the lowest 99.6 % (paper protocol). Observable accuracy: "
              "over the test windows whose truth has no indistinguishable twin. Ceiling: the best any classifier "
              "can reach on these test windows when twins look alike (scores.ceiling)."]
-    lines = header("DCNN from 10 random initialisations", settings, load, time.perf_counter() - started, notes)
+    lines = header(f"DCNN from {len(seeds)} random initialisations", settings, load, time.perf_counter() - started,
+                   notes)
     lines += ["| protocol | runs | figure | min % | mean % | max % | physical ceiling % |", "|---" * 7 + "|"]
     for p, rs in runs.items():
         ok = [r for r in rs if r.ok]
