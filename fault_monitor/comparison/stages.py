@@ -21,8 +21,8 @@ from fault_monitor.comparison.scores import by_joint, ceiling
 from fault_monitor.comparison.settings import (INPUTS, NEW_INPUT, OLD_INPUT, PROTOCOL_HOP, PROTOCOL_TEXT, Settings,
                                                command_line, load_average, utc_now)
 from fault_monitor.comparison.store import WindowStore
-from fault_monitor.comparison.tables import (FIGURE_HEADER, figure_cells, header, pct, recall_table, recipe_text,
-                                             run_row, split_notes, write_csv, write_markdown)
+from fault_monitor.comparison.tables import (FIGURE_HEADER, figure_cells, header, number, pct, recall_table,
+                                             recipe_text, run_row, split_notes, write_csv, write_markdown)
 from fault_monitor.labels import CODES
 from fault_monitor.train import DEFAULT_WINDOW
 
@@ -155,7 +155,7 @@ def combined_report(settings: Settings, store: WindowStore, started: float, load
         old_text = " / ".join(pct(float(o["balanced_accuracy"])) if o else "–" for o in old)
         lines.append(f"| {text} | {pct(pf.get('balanced_accuracy'))} | {pct(pf.get('observable_balanced_accuracy'))} "
                      f"| {pct(gf.get('balanced_accuracy'))} | {pct(gf.get('observable_balanced_accuracy'))} | "
-                     f"{pct(gf.get('set_accuracy'))} | {gf.get('mean_set_size') or '–'} | {old_text} |")
+                     f"{pct(gf.get('set_accuracy'))} | {number(gf.get('mean_set_size'))} | {old_text} |")
     for p in PROTOCOL_HOP:
         rows = list(runs[p].items())
         lines += ["", f"## {PROTOCOL_TEXT[p]}", "", "| method (input) " + FIGURE_HEADER, "|---" * 6 + "|"]
