@@ -216,7 +216,7 @@ def close_code_after(door: Door, frames: bytes, subprotocols=None) -> int | None
     (client_frame(0x1, b"{}", rsv1=True), 1002),                      # a reserved bit, no extension agreed
     (client_frame(0x3, b"x"), 1002),                                  # a reserved opcode
     (client_frame(0x0, b"x"), 1002),                                  # a continuation with nothing to continue
-])
+], ids=["invalid-utf8", "unmasked", "reserved-bit", "reserved-opcode", "lone-continuation"])  # masks are random
 def test_protocol_violations_close_with_the_rfc_6455_code_and_are_counted(door, frame, code):
     subprotocols = [door.subprotocol] if door.subprotocol else None
     assert close_code_after(door, frame, subprotocols) == code
