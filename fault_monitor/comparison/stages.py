@@ -117,7 +117,7 @@ def previous_rows(settings: Settings) -> dict[tuple[str, str], dict]:
 
 
 def generalization_text(store: WindowStore) -> str:
-    """What the generalization dataset is, from its header (its size and mismatch vary with the command)."""
+    """Return what the generalization dataset is, from its header (size and mismatch vary with the command)."""
     if not store.available("generalization"):
         return "no dataset"
     d = store.identity("generalization")
