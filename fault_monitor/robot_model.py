@@ -35,6 +35,14 @@ PAYLOAD_COM = (0.0, 0.0, 0.05)
 PAYLOAD_RADIUS = 0.03
 
 
+def add_payload(model: pin.Model, payload_kg: float, com: tuple[float, ...] = PAYLOAD_COM) -> None:
+    """Add a payload (the documented sphere, centred at `com` in the last link's frame) to the last link."""
+    if payload_kg > 0.0:
+        sphere = pin.Inertia.FromSphere(payload_kg, PAYLOAD_RADIUS)
+        placement = pin.SE3(np.eye(3), np.asarray(com, dtype=np.float64))
+        model.inertias[model.njoints - 1] = model.inertias[model.njoints - 1] + placement.act(sphere)
+
+
 class RobotModelError(ValueError):
     """The robot description or a model parameter cannot be used; the message says why."""
 
@@ -136,10 +144,7 @@ def build_robot_model(description: str | Path | None, joints: tuple[str, ...] | 
         raise RobotModelError(f"{source}: joint order {list(names)} differs from the monitored order {list(wanted)}; "
                               "list the joints in the URDF's order")
     model = full.copy()
-    if parameters.payload_kg > 0.0:
-        sphere = pin.Inertia.FromSphere(parameters.payload_kg, PAYLOAD_RADIUS)
-        placement = pin.SE3(np.eye(3), np.asarray(parameters.payload_com, dtype=np.float64))
-        model.inertias[model.njoints - 1] = model.inertias[model.njoints - 1] + placement.act(sphere)
+    add_payload(model, parameters.payload_kg, parameters.payload_com)
     model.armature[:] = np.asarray(parameters.armature, dtype=np.float64)
     limit = np.array(model.effortLimit, dtype=np.float64)
     if not np.all(np.isfinite(limit)) or np.any(limit <= 0):

@@ -9,6 +9,8 @@ import numpy as np
 import pinocchio as pin
 
 from fault_monitor.resources import share_path
+from fault_monitor.robot_model import (DEFAULT_ARMATURE, DEFAULT_URDF, DEFAULT_VISCOUS_FRICTION, RATED_PAYLOAD_KG,
+                                       add_payload)
 
 JOINT_NAMES: tuple[str, ...] = (
     "shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint", "wrist3_joint",
@@ -18,21 +20,13 @@ NUM_JOINTS = len(JOINT_NAMES)
 HOME = np.array([0.0, -0.26179, 1.74532, 0.436, 1.57, 0.0])
 # MoveIt joint limits (URDF has no acceleration field).
 ACCELERATION_LIMIT = np.array([30.0, 30.0, 30.0, 25.0, 25.0, 25.0])
-MAX_PAYLOAD_KG = 3.0
-# Payload modelled as a 6 cm sphere whose centre is 5 cm out of the flange along tool z.
-PAYLOAD_COM = np.array([0.0, 0.0, 0.05])
-PAYLOAD_RADIUS = 0.03
-# Rotor inertia reflected through the gearbox (kg m^2): chosen, order of a 100:1 harmonic
-# drive on the i-series joint motors. It dominates the wrist's tiny link inertia, as on
-# real arms, and keeps the 0.1 ms integration well conditioned.
-ARMATURE = np.array([0.20, 0.20, 0.12, 0.03, 0.03, 0.03])
-# Viscous joint friction (N m s/rad): chosen, of the order of a harmonic-drive joint's
-# (10-15 % of rated torque at full speed). The controller compensates its nominal value;
-# it is also what slows a joint whose actuator has failed (F7) as it falls. Nominal: a plant
-# with model mismatch (sim_joint/mismatch.py) has its own, in Robot.friction.
-VISCOUS_FRICTION = np.array([8.0, 8.0, 6.0, 1.5, 1.5, 1.5])
-
-URDF_PATH = "models/aubo_i3.urdf"
+# The documented arm (fault_monitor.robot_model, README): the simulated plant's nominal
+# values are the monitor's defaults, defined once there. A plant with model mismatch
+# (sim_joint/mismatch.py) has its own friction, in Robot.friction.
+MAX_PAYLOAD_KG = RATED_PAYLOAD_KG
+ARMATURE = np.array(DEFAULT_ARMATURE)            # reflected rotor inertia, kg m^2
+VISCOUS_FRICTION = np.array(DEFAULT_VISCOUS_FRICTION)  # N m s/rad; also what slows a falling F7 joint
+URDF_PATH = DEFAULT_URDF
 
 
 @dataclass
@@ -77,10 +71,7 @@ def load_robot(payload_kg: float = 0.0, urdf: str | Path | None = None, armature
 
 def attach_payload(model: pin.Model, payload_kg: float) -> None:
     """Add a payload (the documented sphere out of the flange) to wrist3_Link's inertia."""
-    if payload_kg > 0.0:
-        inertia = pin.Inertia.FromSphere(payload_kg, PAYLOAD_RADIUS)
-        placement = pin.SE3(np.eye(3), PAYLOAD_COM)
-        model.inertias[NUM_JOINTS] = model.inertias[NUM_JOINTS] + placement.act(inertia)
+    add_payload(model, payload_kg)
 
 
 def gravity_torque(robot: Robot, q: np.ndarray) -> np.ndarray:

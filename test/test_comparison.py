@@ -128,3 +128,15 @@ def test_the_cli_refuses_fewer_than_one_seed(capsys):
     with pytest.raises(SystemExit):
         cli.parse(["--stage", "seeds", "--seeds", "0"])
     assert "--seeds must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_a_stage_asked_for_no_protocol_keeps_the_cached_ones_in_its_report(settings, store):
+    """A rerun on one protocol once replaced the other protocol's tables: cached runs stay reported."""
+    stage_seeds(replace(settings, seeds=2), store, time.perf_counter(), load_average())
+    written = find_run(settings, store, "paper", "DCNN", seed=1).directory.joinpath("result.json").stat().st_mtime_ns
+    (settings.results / "seeds_dcnn.md").unlink()
+    stage_seeds(replace(settings, seeds=2, seed_protocols=()), store, time.perf_counter(), load_average())
+    text = (settings.results / "seeds_dcnn.md").read_text()
+    assert "| paper | 0 |" in text and "| paper | 1 |" in text
+    assert find_run(settings, store, "paper", "DCNN", seed=1).directory.joinpath(
+        "result.json").stat().st_mtime_ns == written  # nothing retrained

@@ -246,9 +246,10 @@ def test_without_commands_an_eq12_model_makes_no_claims(eq12, streams):
 
 def test_stale_after_timeout(model, robot, streams):
     p = make(model, robot, stale_timeout_s=0.5)
-    feed(p, streams, range(100))
+    feed(p, streams, range(100))   # every message arrives at 1 ns on the pipeline's clock
     assert not p.tick(int(0.2e9)).hops
-    stale = p.tick(int(2e9)).hops
+    assert not p.tick(1 + int(0.5e9) - 1).hops   # 1 ns short of the timeout: not yet
+    stale = p.tick(1 + int(0.5e9)).hops          # the timeout exactly: every joint STALE
     assert stale and all(v.state is State.STALE for v in stale[0][1])
 
 

@@ -115,9 +115,12 @@ def wait_for_labels(watch: Watch, after: float, procs, timeout: float = 60.0) ->
     for p in procs:
         assert p.poll() is None, f"{p.args[0]} exited with {p.returncode}"
     latest = watch.after(after)[-1:]
+    # what the monitor said about its streams: tells "no data reached it" from "data, no label"
+    streams = [{name: values for name, values in d.items() if ": input " in name}
+               for t, d in watch.diagnostics if t > after][-1:]
     assert ok and found() is not None, (
         f"no labelled /fault_label within the wait; {len(watch.after(after))} messages, the latest: "
-        f"{[(m.labels, m.states) for m in latest]}")
+        f"{[(m.labels, m.states) for m in latest]}; the latest /diagnostics of its streams: {streams}")
     return found()
 
 
@@ -167,10 +170,11 @@ def test_killed_simulator_makes_every_joint_stale_within_the_timeout_and_never_a
     killed = time.monotonic()
     assert wait_for(lambda: any(m.stale for m in watch.after(killed)), 10)
     stale = next(m for m in watch.after(killed) if m.stale)
-    # The monitor checks every 10 ms (monitor_node.TICK_S) and says STALE once stale_timeout has passed;
-    # allowed here: the timeout plus one hop for that check, its callback's turn and two deliveries.
-    assert stale.received - killed <= STALE_TIMEOUT_S + HOP_MS / 1000, (
-        f"STALE {stale.received - killed:.3f} s after the kill (stale_timeout {STALE_TIMEOUT_S} s)")
+    # Not before stale_timeout (less the hop a last message may have been in flight). How soon after it
+    # is a matter of the machine's load (0.74 s seen on a loaded one): the exact timeout is tested on the
+    # pipeline's own clock (test_pipeline.test_stale_after_timeout); here it must come within the wait.
+    assert stale.received - killed >= STALE_TIMEOUT_S - HOP_MS / 1000, (
+        f"STALE {stale.received - killed:.3f} s after the kill, before stale_timeout {STALE_TIMEOUT_S} s")
     time.sleep(1.0)
     after = watch.after(killed)
     assert monitor.poll() is None

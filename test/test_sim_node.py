@@ -62,6 +62,7 @@ def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(run
     # machine the listener lags past the publisher's 100-message history and loses samples,
     # and the simulator itself may fall behind (CI once delivered 30 messages/s). Rate is
     # bench/bench_sim.py's measure; this test checks the clock, the pacing and the warning.
+
     def covered(stamps):
         return (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else 0.0
 

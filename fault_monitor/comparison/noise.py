@@ -29,7 +29,7 @@ from threadpoolctl import threadpool_limits
 from fault_monitor.classifiers.base import WindowClassifier
 from fault_monitor.comparison.runs import Run, test_windows
 from fault_monitor.comparison.scores import figures
-from fault_monitor.comparison.settings import INPUTS, PROTOCOL_TEXT, THREADS, Settings
+from fault_monitor.comparison.settings import INPUTS, PROTOCOL_HOP, PROTOCOL_TEXT, THREADS, Settings
 from fault_monitor.comparison.stages import method_runs
 from fault_monitor.comparison.store import WindowStore
 from fault_monitor.comparison.tables import header, pct, write_csv, write_markdown
@@ -129,9 +129,11 @@ def _read(run: Run) -> dict:
 
 def stage_noise(settings: Settings, store: WindowStore, started: float, load: str) -> None:
     rows = []
-    for protocol in settings.noise_protocols:
-        runs = [(text, run) for text, run in method_runs(settings, store, protocol) if run.ok]
-        for variant in dict.fromkeys(run.result["variant"] for _, run in runs):
+    # the asked protocols are computed; any other keeps the figures its cached runs already hold
+    for protocol in (p for p in PROTOCOL_HOP if p in settings.noise_protocols or store.available(p)):
+        asked = protocol in settings.noise_protocols
+        runs = [(text, run) for text, run in method_runs(settings, store, protocol, train=asked) if run.ok]
+        for variant in dict.fromkeys(run.result["variant"] for _, run in runs) if asked else ():
             chosen = [run for _, run in runs if run.result["variant"] == variant]
             run_noise(store, protocol, chosen, variant, chosen[0].result["window"], settings.quick)
         for text, run in runs:

@@ -21,8 +21,9 @@ from fault_monitor.comparison.scores import by_joint, ceiling
 from fault_monitor.comparison.settings import (INPUTS, NEW_INPUT, OLD_INPUT, PROTOCOL_HOP, PROTOCOL_TEXT, Settings,
                                                command_line, load_average, utc_now)
 from fault_monitor.comparison.store import WindowStore
-from fault_monitor.comparison.tables import (FIGURE_HEADER, figure_cells, header, number, pct, recall_table,
-                                             recipe_text, run_row, split_notes, write_csv, write_markdown)
+from fault_monitor.comparison.tables import (FIGURE_HEADER, figure_cells, header, mismatch_text, number, pct,
+                                             recall_table, recipe_text, run_row, split_notes, write_csv,
+                                             write_markdown)
 from fault_monitor.labels import CODES
 from fault_monitor.train import DEFAULT_WINDOW
 
@@ -40,6 +41,24 @@ def method_runs(settings: Settings, store: WindowStore, protocol: str, train: bo
     get = train_run if train else find_run
     runs = [(text, get(settings, store, protocol, method, variant=variant)) for text, method, variant in cases]
     return [(text, run) for text, run in runs if run is not None]
+
+
+def stage_runs(settings: Settings, store: WindowStore, asked: tuple[str, ...],
+               cases: list[dict]) -> dict[str, list[Run]]:
+    """Return each protocol's runs of `cases` (keyword arguments of train_run) for a stage's report.
+
+    The asked protocols are trained where not cached; every other protocol is reported too when
+    all its runs are cached, so a stage rerun on one protocol keeps the others in its report.
+    """
+    runs: dict[str, list[Run]] = {}
+    for protocol in PROTOCOL_HOP:
+        if protocol in asked:
+            runs[protocol] = [train_run(settings, store, protocol, "DCNN", **case) for case in cases]
+        elif store.available(protocol):
+            cached = [find_run(settings, store, protocol, "DCNN", **case) for case in cases]
+            if all(run is not None for run in cached):
+                runs[protocol] = cached  # type: ignore[assignment]
+    return runs
 
 
 def cost_cells(run: Run) -> str:
@@ -121,11 +140,7 @@ def generalization_text(store: WindowStore) -> str:
     if not store.available("generalization"):
         return "no dataset"
     d = store.identity("generalization")
-    mismatch = d["mismatch"] or {}
-    texts = {"uniform": f"plant/model mismatch drawn in 0-{100 * mismatch.get('max', 0):g} %",
-             "fixed": f"{100 * (mismatch.get('magnitude') or 0):g} % plant/model mismatch"}
-    drawn = texts.get(mismatch.get("mode"), "no mismatch")
-    return f"{d['episodes']} episodes ({d['path']}, seed {d['seed']}) with {drawn}"
+    return f"{d['episodes']} episodes ({d['path']}, seed {d['seed']}) with {mismatch_text(d['mismatch'])}"
 
 
 def combined_report(settings: Settings, store: WindowStore, started: float, load: str) -> None:
@@ -166,15 +181,17 @@ def combined_report(settings: Settings, store: WindowStore, started: float, load
 
 
 def stage_variants(settings: Settings, store: WindowStore, started: float, load: str) -> None:
-    runs = {(p, v): train_run(settings, store, p, "DCNN", variant=v)
-            for p in settings.variant_protocols for v in INPUTS}
+    by_protocol = stage_runs(settings, store, settings.variant_protocols, [{"variant": v} for v in INPUTS])
+    runs = {(p, v): run for p, rs in by_protocol.items() for v, run in zip(INPUTS, rs)}
+    if not runs:
+        return
     write_csv(settings.results / "compare_variants.csv", [run_row(r) for r in runs.values()])
     notes = [f"DCNN, N1 = {DEFAULT_WINDOW}, training seed 0, recipe {recipe_text(next(iter(runs.values())))}. "
              "The residual inputs' training windows drop the command stream at train's rate (20 %); the Eq. 12 "
              "inputs have no such option. Observable figures of the Eq. 12 inputs use the hidden modes the "
              "residual front end computes for exactly their windows' samples."]
     lines = header("DCNN input variants", settings, load, time.perf_counter() - started, notes)
-    for p in settings.variant_protocols:
+    for p in by_protocol:
         rows = [(INPUTS[v].text, runs[(p, v)]) for v in INPUTS]
         lines += [f"## {PROTOCOL_TEXT[p]}", "", "| variant | channels " + FIGURE_HEADER + " train s |",
                   "|---" * 8 + "|"]
@@ -187,7 +204,9 @@ def stage_variants(settings: Settings, store: WindowStore, started: float, load:
 
 def stage_seeds(settings: Settings, store: WindowStore, started: float, load: str) -> None:
     seeds = range(min(3, settings.seeds) if settings.quick else settings.seeds)
-    runs = {p: [train_run(settings, store, p, "DCNN", seed=s) for s in seeds] for p in settings.seed_protocols}
+    runs = stage_runs(settings, store, settings.seed_protocols, [{"seed": s} for s in seeds])
+    if not runs:
+        return
     write_csv(settings.results / "seeds_dcnn.csv", [run_row(r) for p in runs for r in runs[p]])
     notes = [f"DCNN, input {INPUTS[NEW_INPUT].text}, N1 = {DEFAULT_WINDOW}, training seeds {list(seeds)} (the "
              "initial weights and the order of the epochs' windows; the split is fixed). The seed paper reports "

@@ -115,8 +115,16 @@ def recipe_text(run: Run) -> str:
     return json.dumps({k: config[k] for k in keep if k in config})
 
 
+def mismatch_text(mismatch: dict | None) -> str:
+    """Return a dataset header's plant/model mismatch in words (the same wording in every report)."""
+    mismatch = mismatch or {}
+    texts = {"uniform": f"plant/model mismatch drawn in 0-{100 * mismatch.get('max', 0):g} %",
+             "fixed": f"{100 * (mismatch.get('magnitude') or 0):g} % plant/model mismatch"}
+    return texts.get(mismatch.get("mode"), "no mismatch")
+
+
 def split_notes(run: Run) -> str:
     r, w, ds = run.result, run.result["windows"], run.result.get("dataset") or {}
     return (f"Dataset {ds.get('path')} (seed {ds.get('seed')}, {ds.get('episodes')} episodes, code "
-            f"{ds.get('code_version')}, mismatch {ds.get('mismatch')}); N1 = {r['window']}, hop {r['hop']}; split: "
-            f"{r.get('split')}; windows train {w['train']}, val {w['val']}, test {w['test']}.")
+            f"{ds.get('code_version')}, {mismatch_text(ds.get('mismatch'))}); N1 = {r['window']}, hop {r['hop']}; "
+            f"split: {r.get('split')}; windows train {w['train']}, val {w['val']}, test {w['test']}.")
