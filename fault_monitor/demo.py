@@ -4,6 +4,11 @@ A live per-joint table, and a summary of detections, delays and false alarms.
 
     demo --duration 60            (make demo DURATION=60)
 Ctrl-C stops both processes cleanly and still prints the summary.
+
+    demo --offline                the same run without ROS, deterministic: sim_joint's simulator
+                                  with its defaults and the schedule writes a bag (in the log
+                                  directory), which replay's offline path (the monitor's
+                                  pipeline) scores; the same summary, in about a minute
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from fault_monitor.scoring import Scorer
 
 SCHEDULE = "config/demo_schedule.yaml"
 REFRESH_S = 0.5
+MONITOR_READY_S = 120.0   # the monitor's start-up (torch, the model) on a slow, loaded machine
 
 
 class DemoView:
@@ -122,9 +128,24 @@ class DemoRun:
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def start(self) -> None:
-        for name in ("monitor", "sim_joint"):
-            self.procs[name] = processes.start(self.args[name], self.env, self.log_dir / f"{name}.log")
+    def start(self, interrupted, ready_timeout_s: float = MONITOR_READY_S) -> str | None:
+        """Start the monitor, wait until it subscribes /joint_states, then the simulator; or say why not.
+
+        The monitor takes seconds to start (torch, the model); started together, the simulator's
+        first fault (at 4 s) came and went before it listened, on a loaded machine.
+        """
+        self.procs["monitor"] = processes.start(self.args["monitor"], self.env, self.log_dir / "monitor.log")
+        deadline = time.monotonic() + ready_timeout_s
+        while self.node.count_subscribers("/joint_states") < 1:
+            if interrupted():
+                return None
+            if self.procs["monitor"].poll() is not None:
+                return self.failed()
+            if time.monotonic() > deadline:
+                return f"monitor did not subscribe /joint_states within {ready_timeout_s:.0f} s"
+            time.sleep(0.1)
+        self.procs["sim_joint"] = processes.start(self.args["sim_joint"], self.env, self.log_dir / "sim_joint.log")
+        return None
 
     def failed(self) -> str | None:
         """Why a process ended early (the simulator ending with 0 at its duration is the normal end)."""
@@ -134,7 +155,7 @@ class DemoRun:
         return None
 
     def finished(self) -> bool:
-        return self.procs["sim_joint"].poll() is not None
+        return "sim_joint" in self.procs and self.procs["sim_joint"].poll() is not None
 
     def close(self) -> None:
         import rclpy
@@ -160,10 +181,14 @@ def run_demo(duration: float, schedule: Path, model: str | None, log_dir: Path) 
     previous = signal.signal(signal.SIGINT, on_sigint)
     code = 0
     try:
-        run.start()
-        print(f"demo: sim_joint + monitor in ROS domain {run.domain} for {duration:.0f} s "
-              f"(schedule {schedule}; logs in {log_dir})", flush=True)
-        code = _show_until_done(run, lambda: interrupted)
+        print(f"demo: starting the monitor in ROS domain {run.domain} (logs in {log_dir}) ...", flush=True)
+        failure = run.start(lambda: interrupted)
+        if failure:
+            print(f"\ndemo: {failure}", file=sys.stderr)
+            code = 1
+        else:
+            print(f"demo: sim_joint + monitor for {duration:.0f} s (schedule {schedule})", flush=True)
+            code = _show_until_done(run, lambda: interrupted)
     finally:
         run.close()
         signal.signal(signal.SIGINT, previous)
@@ -171,6 +196,29 @@ def run_demo(duration: float, schedule: Path, model: str | None, log_dir: Path) 
     print("\nsummary" + (" (interrupted)" if interrupted else "") + ":")
     print(run.scorer.report().text())
     return code
+
+
+def run_offline(duration: float, schedule: Path, model: str | None, log_dir: Path) -> int:
+    """The demo's simulation (sim_joint's default parameters, this schedule) as a bag, replayed offline."""
+    from fault_monitor.generate_bags import write_scenario_bag
+    from fault_monitor.model_io import default_model_path, load_model
+    from fault_monitor.replay import ReplayOptions, replay_offline
+    from fault_monitor.scenarios import Scenario
+    from sim_joint.schedule import load_schedule
+    from sim_joint.trajectory import SineTrajectory
+
+    seconds = duration + 1.0   # as the live demo runs sim_joint
+    events = tuple(e for e in load_schedule(schedule) if e.time_s < seconds)
+    scenario = Scenario("demo", str(schedule), "the demo's schedule, offline", seconds, 0, 0.0, 1.0, SineTrajectory(),
+                        events)
+    bag = log_dir / "demo.mcap"
+    print(f"demo --offline: simulating {seconds:.0f} s (schedule {schedule}) into {bag} ...", flush=True)
+    write_scenario_bag(scenario, bag)
+    _, score = replay_offline(bag, load_model(model or str(default_model_path())), ReplayOptions(timeline=False),
+                              write_bag=False)
+    print("\nsummary (offline):")
+    print(score.text() if score is not None else "no /fault_truth in the bag")
+    return 0
 
 
 def _show_until_done(run: DemoRun, interrupted) -> int:
@@ -205,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--schedule", type=Path, default=None, help=f"fault schedule (default {SCHEDULE})")
     parser.add_argument("--model", default=None, help="model .pt (default: the shipped model)")
     parser.add_argument("--log-dir", type=Path, default=None, help="where the two processes' logs go")
+    parser.add_argument("--offline", action="store_true", help="no ROS: the same simulation as a bag through the "
+                        "monitor's pipeline (replay's offline path), deterministic")
     args = parser.parse_args(argv)
     if args.duration <= 0:
         parser.error("--duration must be > 0")
@@ -213,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--schedule {schedule}: no such file")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="fault_monitor_demo_"))
     log_dir.mkdir(parents=True, exist_ok=True)
+    if args.offline:
+        return run_offline(args.duration, schedule, args.model, log_dir)
     return run_demo(args.duration, schedule, args.model, log_dir)
 
 

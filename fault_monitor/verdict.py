@@ -44,6 +44,8 @@ class JointVerdict:
     latency_ms: float                   # last sample's arrival -> verdict
     ambiguous_with: tuple[FaultLabel, ...] = ()   # labels the physics cannot tell from `label` here
     latched: bool = False               # an offset seen at its onset, invisible since (tracker.py)
+    held_by: str = ""                   # the joint whose fault holds a new fault back (tracker.py) ...
+    held_because: str = ""              # ... and why, e.g. "had a sensor malfunction"
 
     @property
     def level(self) -> Level:
@@ -73,6 +75,8 @@ class JointVerdict:
         elif self.ambiguous_with:
             others = ", ".join(label.code for label in self.ambiguous_with)
             text += f" ({others} indistinguishable on {self.joint})"
+        if self.held_by and self.raw_label is not None:
+            text += f" ({self.raw_label.code} held: {self.held_by} {self.held_because})"
         if self.state is State.LOW_CONFIDENCE:
             return f"{text} (low confidence {self.confidence:.2f})"
         return text

@@ -30,6 +30,40 @@ def test_demo_runs_both_processes_and_prints_the_summary(tmp_path, ros_env):
     assert "wrist1_joint" in out and "F6" in out          # the live table and the injected fault
     assert "detected" in out and "false alarms" in out
     assert (tmp_path / "logs" / "monitor.log").exists() and (tmp_path / "logs" / "sim_joint.log").exists()
+    # The simulator starts only once the monitor listens: started together, the monitor (seconds of
+    # start-up) missed the demo's first fault on a loaded machine.
+    listening = log_stamp(tmp_path / "logs" / "monitor.log", "monitoring 6 joints")
+    streaming = log_stamp(tmp_path / "logs" / "sim_joint.log", "streaming 6 joints")
+    assert listening < streaming, "sim_joint streamed before the monitor was up"
+
+
+def log_stamp(path, text: str) -> float:
+    """The ROS log stamp ([INFO] [<seconds>] ...) of the first line of `path` that holds `text`."""
+    line = next(line for line in path.read_text().splitlines() if text in line)
+    return float(line.split("] [", 1)[1].split("]", 1)[0])
+
+
+def test_a_monitor_that_cannot_start_ends_the_demo_with_its_reason_and_no_simulator(tmp_path, ros_env):
+    result = subprocess.run([executable("demo"), "--duration", "6", "--model", str(tmp_path / "missing.pt"),
+                             "--log-dir", str(tmp_path / "logs")], env=ros_env, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 1
+    assert "monitor exited with code" in result.stderr and "missing.pt" in result.stderr
+    assert not (tmp_path / "logs" / "sim_joint.log").exists() and "Traceback" not in result.stderr
+
+
+def test_offline_demo_runs_the_same_simulation_through_the_pipeline(tmp_path):
+    model = write_untrained_model(tmp_path / "m.pt")
+    schedule = tmp_path / "s.yaml"
+    schedule.write_text("faults:\n  - {at: 1.0, joint: wrist1_joint, label: F6}\n  - {at: 9.0, joint: wrist1_joint, "
+                        "label: F3}\n")
+    result = subprocess.run([executable("demo"), "--offline", "--duration", "2", "--model", str(model), "--schedule",
+                             str(schedule), "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "summary (offline)" in result.stdout and "wrist1_joint     F6" in result.stdout
+    assert "F3" not in result.stdout.split("summary (offline)")[1]   # after the end: not scheduled
+    assert (tmp_path / "logs" / "demo.mcap").is_file()
 
 
 def test_ctrl_c_stops_both_processes_cleanly(tmp_path, ros_env):

@@ -6,7 +6,7 @@ import numpy as np
 
 from fault_monitor.labels import get_label
 from fault_monitor.observability import HIDDEN_MODES
-from fault_monitor.pipeline.tracker import Tracker
+from fault_monitor.pipeline.tracker import MALFUNCTION_HOLD, NEIGHBOUR_HOLD, NEIGHBOUR_HOLD_NS, RECOVERY_NS, Tracker
 from fault_monitor.verdict import JointVerdict, Level, State
 
 MS = 1_000_000
@@ -99,15 +99,82 @@ def test_a_visible_offset_is_not_latched():
     assert d[-1].label is get_label("F2") and not d[-1].latched
 
 
-def test_a_frozen_encoder_that_recovers_is_not_latched_as_an_offset():
+def test_a_frozen_encoder_that_recovers_is_neither_claimed_nor_latched_as_an_offset():
     t = Tracker(1, debounce=3, confidence_threshold=0.6)
     assert feed(t, ["F3"] * 3, VISIBLE)[-1].label is get_label("F3")
-    feed(t, ["F10"] * 3, VISIBLE, start=3)                       # healed: briefly healthy ...
+    healed = feed(t, ["F10"] * 3, VISIBLE, start=3)[-1]         # healed: healthy at once (never held) ...
+    assert healed.label is get_label("F10") and healed.held_by is None
     d = feed(t, ["F2"] * 3, ONSET, jump=JUMP, start=6)          # ... then the reading's catch-up jump
-    assert d[-1].label is get_label("F2") and not d[-1].latched
+    assert d[-1].label is get_label("F10") and d[-1].held_by == 0 and not d[-1].latched
     d = feed(t, ["F10"] * 3, SHOULDER, start=9)                  # the jump has left the window
     assert d[-1].label is get_label("F10") and not d[-1].latched
     later = Tracker(1, debounce=3, confidence_threshold=0.6)     # long after a malfunction: an onset again
     feed(later, ["F3"] * 3, VISIBLE)
-    feed(later, ["F10"] * 60, VISIBLE, start=3)
-    assert feed(later, ["F2"] * 3, ONSET, jump=JUMP, start=63)[-1].latched
+    feed(later, ["F10"] * 70, VISIBLE, start=3)
+    d = feed(later, ["F2"] * 3, ONSET, jump=JUMP, start=73)[-1]
+    assert d.label is get_label("F2") and d.latched and d.held_by is None
+
+
+def feed_arm(tracker, codes_per_joint, start):
+    """One hop per row of codes, every joint classified in order; returns the last hop's decisions."""
+    decisions = []
+    for i, codes in enumerate(codes_per_joint):
+        decisions = [tracker.classified(j, p_of(c), VISIBLE, True, 0.0, (start + i) * 50 * MS)
+                     for j, c in enumerate(codes)]
+    return decisions
+
+
+def test_a_sensor_malfunction_holds_new_faults_on_every_joint_until_it_has_settled():
+    """Demo, frozen wrist2 encoder healed at 55 s: the neighbours' windows said F2 and F1 for 0.35-1.35 s."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    d = feed_arm(t, [("F3", "F1")] * 10, start=3)                 # joint 1's windows disturbed meanwhile
+    assert d[0].label is get_label("F3") and d[1].label is get_label("F10") and d[1].held_by == 0
+    d = feed_arm(t, [("F10", "F1")] * 3, start=13)                # healed at hop 15 (stamp 750 ms)
+    assert d[0].label is get_label("F10") and d[1].label is get_label("F10") and d[1].held_by == 0
+    hold_end = 15 + RECOVERY_NS // (50 * MS)
+    d = feed_arm(t, [("F10", "F1")] * (hold_end - 16), start=16)  # the last hop inside the hold
+    assert d[1].label is get_label("F10") and d[1].held_by == 0
+    d = feed_arm(t, [("F10", "F1")], start=hold_end)              # a fault that persists: labelled, late
+    assert d[1].label is get_label("F1") and d[1].since_ns == hold_end * 50 * MS and d[1].held_by is None
+
+
+def test_the_transient_of_a_sensor_malfunction_is_never_labelled_and_healthy_is_never_held():
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F4")] * 3, start=0)                     # joint 1 carries an actuator fault
+    feed_arm(t, [("F3", "F4")] * 5, start=3)
+    d = feed_arm(t, [("F3", "F10")] * 3, start=8)                 # its fault cleared during the malfunction
+    assert d[1].label is get_label("F10") and d[1].held_by is None
+    feed_arm(t, [("F10", "F2")] * 10, start=11)                   # the recovery's transient on joint 1 ...
+    d = feed_arm(t, [("F10", "F10")] * 80, start=21)              # ... ends inside the hold: never said
+    assert all(x.label is get_label("F10") for x in d)
+    assert not any(x.held_by is not None for x in d)
+
+
+def test_a_held_verdict_says_what_it_holds_and_why():
+    v = JointVerdict("upperArm_joint", State.CLASSIFIED, get_label("F10"), get_label("F2"), 0.67, (), 0, 0, 0, 0.0,
+                     held_by="wrist2_joint", held_because=MALFUNCTION_HOLD)
+    assert v.level is Level.OK and v.message == "F10 healthy (F2 held: wrist2_joint had a sensor malfunction)"
+
+def test_a_sensor_only_claim_beside_a_labelled_sensor_fault_must_persist():
+    """bench_monitor: the estimator shared a sensor fault with a neighbour for 300-950 ms after debounce."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    d = feed_arm(t, [("F1", "F10")] * 3, start=3)                 # joint 0: a sensor gain, labelled
+    assert d[0].label is get_label("F1")
+    d = feed_arm(t, [("F1", "F2")] * 10, start=6)                 # the neighbour's windows say F2 for 0.5 s
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == NEIGHBOUR_HOLD
+    d = feed_arm(t, [("F1", "F10")] * 3, start=16)                # ... then healthy again: never claimed
+    assert d[1].label is get_label("F10")
+    steps = NEIGHBOUR_HOLD_NS // (50 * MS)
+    d = feed_arm(t, [("F1", "F2")] * steps, start=19)             # a persisting F2: held for the hold ...
+    assert d[1].label is get_label("F10") and d[1].held_by == 0
+    d = feed_arm(t, [("F1", "F2")], start=19 + steps)             # ... and labelled when it has lasted
+    assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_an_actuator_fault_beside_a_sensor_fault_is_not_held():
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F2", "F10")] * 3, start=0)
+    d = feed_arm(t, [("F2", "F6")] * 3, start=3)                  # r_a isolates actuator faults per joint
+    assert d[0].label is get_label("F2") and d[1].label is get_label("F6") and d[1].held_by is None

@@ -234,7 +234,9 @@ class MonitorPipeline:
         return [JointVerdict(joint=self.joints[j], state=d.state, label=d.label, raw_label=d.raw,
                              confidence=d.confidence, probabilities=d.probabilities, since_ns=d.since_ns,
                              window_start_ns=start, window_end_ns=stamp_ns, latency_ms=latency,
-                             ambiguous_with=d.ambiguous_with, latched=d.latched)
+                             ambiguous_with=d.ambiguous_with, latched=d.latched,
+                             held_by="" if d.held_by is None else self.joints[d.held_by],
+                             held_because=d.held_because)
                 for j, d in enumerate(decisions)]
 
     # -- statistics -------------------------------------------------------------------

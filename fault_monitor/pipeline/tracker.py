@@ -15,9 +15,29 @@ it: while the windows say the twin, the label stays. The latch clears
     twin (another fault) for `debounce` hops;
   - on a restart of the data source, or on request (`clear_latches`, the monitor's
     ~/clear_latched service).
-It never latches an offset within RECOVERY_NS (2 s) of a sensor-malfunction label: a frozen
+It never latches an offset within RECOVERY_NS (3 s) of a sensor-malfunction label: a frozen
 encoder that recovers jumps to the joint's true position, which looks like an offset's onset
 and is not one.
+
+Holds: evidence another joint's fault explains. A joint's label does not change to a new
+fault while
+  - any other joint is labelled with a sensor malfunction (a frozen or wild encoder: the
+    controller acts on a wrong reading and disturbs the whole arm), or one was within
+    RECOVERY_NS ago on any joint (the reading jumps back and the controller's correction
+    disturbs the arm again);
+  - the new fault is a sensor gain or offset alone (F1, F2), its windows began to say so
+    after another joint was labelled with a sensor gain or offset fault, and they have not
+    yet agreed for NEIGHBOUR_HOLD_NS: the sensor estimator fits every joint's sensor at once,
+    and where the joints' regressors overlap (the inertia and gravity coupling of neighbours)
+    it shares a sensor error between them for a few hundred milliseconds. Faults that begin
+    together (their windows agree before either is labelled) are not held.
+A change to healthy is never held. The windows' agreement still counts, so a fault that
+persists is labelled at the first hop the hold allows; a transient has broken its run by
+then. A held joint's verdict names the joint and the reason (`held_by`, `held_because`).
+The cost: a real second fault is reported up to RECOVERY_NS late when it starts during or
+just after a sensor malfunction; a later sensor-only fault beside a labelled sensor fault is
+reported NEIGHBOUR_HOLD_NS late, and not at all if its evidence is shorter (an offset seen
+only at its onset).
 """
 
 from __future__ import annotations
@@ -31,7 +51,14 @@ from fault_monitor.observability import ambiguity_set, canonical
 from fault_monitor.verdict import State
 
 
-RECOVERY_NS = 2_000_000_000   # after a sensor-malfunction label, a jump is the encoder recovering
+# After a sensor-malfunction label, a jump is the encoder recovering and the arm settles from the
+# controller's correction (the demo's frozen wrist2 encoder: bystander claims up to 2.7 s after).
+RECOVERY_NS = 3_000_000_000
+# A sensor-only claim beside a labelled sensor fault must hold this long (bench_monitor: the shared
+# estimates on neighbours lasted 300-950 ms after debounce, 1.1 s counted from their first window).
+NEIGHBOUR_HOLD_NS = 1_500_000_000
+MALFUNCTION_HOLD = "had a sensor malfunction"
+NEIGHBOUR_HOLD = "has a sensor fault that can explain it"
 
 
 @dataclass
@@ -40,6 +67,7 @@ class JointTrack:
     since_ns: int = 0
     candidate: FaultLabel | None = None
     run: int = 0
+    run_since_ns: int = 0                  # stamp of the first window of the current run
     hidden: np.ndarray | None = None       # hidden modes of the latest classified window
     latched: FaultLabel | None = None
     latched_jump: float = 0.0              # the onset jump that the latch belongs to (rad)
@@ -57,6 +85,8 @@ class Decision:
     latched: bool
     since_ns: int
     probabilities: tuple[float, ...] = ()
+    held_by: int | None = None     # the joint whose fault holds this joint's new fault back
+    held_because: str = ""         # MALFUNCTION_HOLD or NEIGHBOUR_HOLD
 
 
 class Tracker:
@@ -64,9 +94,11 @@ class Tracker:
         self.debounce = debounce
         self.confidence_threshold = confidence_threshold
         self.tracks = [JointTrack() for _ in range(joints)]
+        self.recovered: tuple[int, int] | None = None   # (joint, stamp) of the latest malfunction label's end
 
     def reset(self) -> None:
         self.tracks = [JointTrack() for _ in self.tracks]
+        self.recovered = None
 
     def clear_latches(self) -> int:
         cleared = sum(t.latched is not None for t in self.tracks)
@@ -86,22 +118,42 @@ class Tracker:
         if track.latched is not None and confident:
             if raw is canonical(track.latched, hidden) or raw is track.latched:
                 said = track.latched   # the window agrees with the latch (it cannot see the offset)
-        if confident and said is track.candidate:
+        if confident and said is track.candidate and track.run > 0:
             track.run += 1
         elif confident:
-            track.candidate, track.run = said, 1
+            track.candidate, track.run, track.run_since_ns = said, 1, stamp_ns
         else:
             track.run = 0
         if track.current is not None and track.current.sensor is FaultKind.MALFUNCTION:
             track.malfunction_ns = stamp_ns
+        held_by, because = None, ""
         if track.run >= self.debounce and said is not track.current:
-            track.current, track.since_ns = said, stamp_ns
-            self._maybe_latch(track, hidden, stamp_ns)
+            held_by, because = self._holder(j, said, stamp_ns, track.run_since_ns) if said.is_fault else (None, "")
+            if held_by is None:
+                if track.current is not None and track.current.sensor is FaultKind.MALFUNCTION:
+                    self.recovered = (j, stamp_ns)
+                track.current, track.since_ns = said, stamp_ns
+                self._maybe_latch(track, hidden, stamp_ns)
         if track.latched is not None and track.current is not track.latched:
             track.latched = None   # another fault, agreed on for `debounce` windows
         state = (State.SENSOR_ONLY if not commands else State.CLASSIFIED) if confident else State.LOW_CONFIDENCE
         return Decision(state, track.current, raw, confidence, self._ambiguous(track), track.latched is not None,
-                        track.since_ns, tuple(float(x) for x in probabilities))
+                        track.since_ns, tuple(float(x) for x in probabilities), held_by, because)
+
+    def _holder(self, j: int, said: FaultLabel, stamp_ns: int, run_since_ns: int) -> tuple[int | None, str]:
+        """Return the joint whose fault holds j's new fault `said` back, and why; (None, "") when none does."""
+        others = [(k, t.current) for k, t in enumerate(self.tracks) if k != j and t.current is not None]
+        for k, label in others:
+            if label.sensor is FaultKind.MALFUNCTION:
+                return k, MALFUNCTION_HOLD
+        if self.recovered is not None and stamp_ns - self.recovered[1] < RECOVERY_NS:
+            return self.recovered[0], MALFUNCTION_HOLD
+        if said.actuator is FaultKind.HEALTHY and said.sensor in (FaultKind.GAIN, FaultKind.OFFSET) \
+                and stamp_ns - run_since_ns < NEIGHBOUR_HOLD_NS:
+            for k, label in others:   # the first joint to show a sensor fault explains the later claims
+                if label.sensor in (FaultKind.GAIN, FaultKind.OFFSET) and self.tracks[k].since_ns < run_since_ns:
+                    return k, NEIGHBOUR_HOLD
+        return None, ""
 
     def not_classified(self, j: int, state: State) -> Decision:
         track = self.tracks[j]
