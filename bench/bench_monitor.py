@@ -448,7 +448,7 @@ def offline_rows(delay: dict, healthy: dict) -> list[dict]:
         {"figure": "detected observable onsets", "value": f"{delay['detected']} / {delay['observable']}",
          "unit": f"of {delay['onsets']} onsets ({delay['detected_all']} detected counting all)"},
         {"figure": "detection delay median / p95 (detected observable onsets)",
-         "value": f"{delay['median_ms']:.0f} / {delay['p95_ms']:.0f}", "unit": "ms (goal <= 500 / <= 1000)"},
+         "value": f"{delay['median_ms']:.0f} / {delay['p95_ms']:.0f}", "unit": "ms (goal <= 300 / <= 1000)"},
         {"figure": f"false alarms in {healthy['minutes']} healthy minutes", "value": str(healthy["false_alarms"]),
          "unit": f"label changes (goal 0); fault-labelled joint-hops {healthy['fault_hops']}/{healthy['hops']}"},
         {"figure": "bystander false alarms during the faults", "value": str(delay["bystander_false_alarms"]),

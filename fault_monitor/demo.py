@@ -199,7 +199,7 @@ def run_demo(duration: float, schedule: Path, model: str | None, log_dir: Path) 
 
 
 def run_offline(duration: float, schedule: Path, model: str | None, log_dir: Path) -> int:
-    """The demo's simulation (sim_joint's default parameters, this schedule) as a bag, replayed offline."""
+    """Run the demo's simulation (sim_joint's default parameters, this schedule) as a bag, replayed offline."""
     from fault_monitor.generate_bags import write_scenario_bag
     from fault_monitor.model_io import default_model_path, load_model
     from fault_monitor.replay import ReplayOptions, replay_offline

@@ -156,6 +156,7 @@ def test_a_held_verdict_says_what_it_holds_and_why():
                      held_by="wrist2_joint", held_because=MALFUNCTION_HOLD)
     assert v.level is Level.OK and v.message == "F10 healthy (F2 held: wrist2_joint had a sensor malfunction)"
 
+
 def test_a_sensor_only_claim_beside_a_labelled_sensor_fault_must_persist():
     """bench_monitor: the estimator shared a sensor fault with a neighbour for 300-950 ms after debounce."""
     t = Tracker(2, debounce=3, confidence_threshold=0.6)
