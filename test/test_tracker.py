@@ -179,3 +179,14 @@ def test_an_actuator_fault_beside_a_sensor_fault_is_not_held():
     feed_arm(t, [("F2", "F10")] * 3, start=0)
     d = feed_arm(t, [("F2", "F6")] * 3, start=3)                  # r_a isolates actuator faults per joint
     assert d[0].label is get_label("F2") and d[1].label is get_label("F6") and d[1].held_by is None
+
+
+def test_fault_label_carries_the_hold_as_an_appended_value():
+    from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values, verdict_status
+
+    held = JointVerdict("upperArm_joint", State.CLASSIFIED, get_label("F10"), get_label("F1"), 0.8, (), 0, 0, 0, 0.0,
+                        held_by="shoulder_joint", held_because=NEIGHBOUR_HOLD)
+    values = status_values(verdict_status(held, "aubo_i3"))
+    assert FAULT_LABEL_KEYS[-1] == "held_by" and values["held_by"] == "shoulder_joint" and values["raw_label"] == "F1"
+    free = JointVerdict("upperArm_joint", State.CLASSIFIED, get_label("F10"), get_label("F10"), 0.9, (), 0, 0, 0, 0.0)
+    assert status_values(verdict_status(free, "aubo_i3"))["held_by"] == ""

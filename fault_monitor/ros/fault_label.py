@@ -9,12 +9,14 @@ monitored joint:
   message      e.g. "F6 actuator_offset", "F6 actuator_offset (F8 indistinguishable on
                shoulder_joint)", "sensor healthy; actuator not assessed (no /joint_commands)"
   values       label, class_id, confidence, p_F1 .. p_F10, raw_label, since,
-               window_start, window_end, latency_ms, state, ambiguous_with, latched
+               window_start, window_end, latency_ms, state, ambiguous_with, latched, held_by
                ambiguous_with: comma-separated labels the physics cannot tell from `label`
                on this joint in this window ("" when none; never set for F10: the per-joint
                table in /diagnostics says where healthy and an offset look alike);
                latched: "true" when the label is an offset seen at its onset and invisible
-               since (pipeline/tracker.py says how the latch clears)
+               since (pipeline/tracker.py says how the latch clears);
+               held_by: the joint whose fault holds this joint's new fault back (raw_label
+               says which; the message says why; "" when none; pipeline/tracker.py's holds)
 header.stamp is the sensor time of the window's last sample (STALE messages: the newest sample
 seen, 0 before the first, so they may repeat a stamp). Stamps in values are
 "<sec>.<nanosec:09d>" strings; probabilities and confidence have 4 decimals.
@@ -36,7 +38,8 @@ from fault_monitor.ros.stamps import level_byte, stamp_text, to_time
 from fault_monitor.verdict import JointVerdict, Level
 
 FAULT_LABEL_KEYS = ("label", "class_id", "confidence", *(f"p_{c}" for c in CODES), "raw_label", "since",
-                    "window_start", "window_end", "latency_ms", "state", "ambiguous_with", "latched")
+                    "window_start", "window_end", "latency_ms", "state", "ambiguous_with", "latched",
+                    "held_by")
 FAULT_TRUTH_KEYS = ("label", "class_id", "sensor_gain", "sensor_offset", "actuator_gain", "actuator_offset", "since")
 
 
@@ -59,6 +62,7 @@ def verdict_status(verdict: JointVerdict, hardware_id: str) -> DiagnosticStatus:
         "state": verdict.state.value,
         "ambiguous_with": ",".join(label.code for label in verdict.ambiguous_with),
         "latched": "true" if verdict.latched else "false",
+        "held_by": verdict.held_by,
     }
     return DiagnosticStatus(level=level_byte(verdict.level), name=verdict.joint, message=verdict.message,
                             hardware_id=hardware_id, values=[KeyValue(key=k, value=v) for k, v in values.items()])

@@ -142,7 +142,8 @@ class DiagnosticsTask:
         return _status(v.level, name, v.message, self.hardware_id, {
             "label": v.label.code if v.label else "", "confidence": f"{v.confidence:.4f}",
             "raw_label": v.raw_label.code if v.raw_label else "", "state": v.state.value,
-            "ambiguous_with": ",".join(x.code for x in v.ambiguous_with), "latched": str(v.latched).lower()})
+            "ambiguous_with": ",".join(x.code for x in v.ambiguous_with), "latched": str(v.latched).lower(),
+            "held_by": v.held_by})
 
     def statuses(self, now_ns: int) -> list[DiagnosticStatus]:
         elapsed = (now_ns - self._last_time_ns) / 1e9 if self._last_time_ns else 0.0
