@@ -94,11 +94,9 @@ class Tracker:
         self.debounce = debounce
         self.confidence_threshold = confidence_threshold
         self.tracks = [JointTrack() for _ in range(joints)]
-        self.recovered: tuple[int, int] | None = None   # (joint, stamp) of the latest malfunction label's end
 
     def reset(self) -> None:
         self.tracks = [JointTrack() for _ in self.tracks]
-        self.recovered = None
 
     def clear_latches(self) -> int:
         cleared = sum(t.latched is not None for t in self.tracks)
@@ -130,8 +128,6 @@ class Tracker:
         if track.run >= self.debounce and said is not track.current:
             held_by, because = self._holder(j, said, stamp_ns, track.run_since_ns) if said.is_fault else (None, "")
             if held_by is None:
-                if track.current is not None and track.current.sensor is FaultKind.MALFUNCTION:
-                    self.recovered = (j, stamp_ns)
                 track.current, track.since_ns = said, stamp_ns
                 self._maybe_latch(track, hidden, stamp_ns)
         if track.latched is not None and track.current is not track.latched:
@@ -146,8 +142,11 @@ class Tracker:
         for k, label in others:
             if label.sensor is FaultKind.MALFUNCTION:
                 return k, MALFUNCTION_HOLD
-        if self.recovered is not None and stamp_ns - self.recovered[1] < RECOVERY_NS:
-            return self.recovered[0], MALFUNCTION_HOLD
+        # a malfunction label that ended less than RECOVERY_NS ago (malfunction_ns: its last hop), on any joint
+        for k, t in enumerate(self.tracks):
+            ended = t.current is None or t.current.sensor is not FaultKind.MALFUNCTION
+            if ended and t.malfunction_ns is not None and stamp_ns - t.malfunction_ns < RECOVERY_NS:
+                return k, MALFUNCTION_HOLD
         if said.actuator is FaultKind.HEALTHY and said.sensor in (FaultKind.GAIN, FaultKind.OFFSET) \
                 and stamp_ns - run_since_ns < NEIGHBOUR_HOLD_NS:
             for k, label in others:   # the first joint to show a sensor fault explains the later claims
