@@ -25,6 +25,7 @@ class Recorder:
         self.arrival = {"joint_states": [], "joint_commands": []}
         self.efforts = []
         self.truth = []
+        self.sim_started = 0.0  # perf_counter() just before the simulation thread starts (set by the fixture)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         for topic in self.stamps:
             node.create_subscription(JointState, topic, lambda m, t=topic: self._on_state(t, m), qos)
@@ -45,6 +46,7 @@ def running_sim(rclpy_context):
     sim = SimJointNode(start=False, context=rclpy_context)
     listener = Node("listener", context=rclpy_context)
     recorder = Recorder(listener)
+    recorder.sim_started = time.perf_counter()  # the wall clock the simulator paces against starts after this
     sim.start()
     spinner = Spinner(rclpy_context, sim, listener, timeout_s=0.05)
     yield sim, listener, recorder
@@ -56,7 +58,6 @@ def running_sim(rclpy_context):
 
 def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(running_sim):
     sim, listener, rec = running_sim
-    started = time.monotonic()  # the fixture started the simulation thread just before
     # 2 s of sensor time on both streams, waited for by sensor time, not wall time. The
     # simulator and this Python listener (2000 messages/s) share one process: on a loaded
     # machine the listener lags past the publisher's 100-message history and loses samples,
@@ -80,9 +81,11 @@ def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(run
         longest = max(len(run) for run in np.split(steps, np.flatnonzero(steps != 1_000_000)))
         assert longest >= 20, f"{topic}: no 20 consecutive samples 1 ms apart (longest run {longest})"
         print(f"{topic}: {len(stamps)} of {covered(stamps) * 1000 + 1:.0f} samples delivered to the listener")
-    # Paced by the wall clock: sensor time never runs ahead of it ...
-    wall = time.monotonic() - started
+    # Paced by the wall clock: sensor time never runs ahead of it. Sensor time is read first:
+    # read after the wall clock, a simulator catching up while this thread waits for the CPU
+    # would look ahead of it (CI: 3.067 s of sensor time against 3.006 s read before).
     simulated = sim.sim.k / 1000.0
+    wall = time.perf_counter() - rec.sim_started
     assert simulated <= wall + 0.002, f"{simulated:.3f} s of sensor time in {wall:.3f} s of wall time"
     # ... and when it falls more than RESYNC_AFTER_S behind, it says so instead of bursting.
     if wall - simulated > 2.0:
