@@ -174,6 +174,37 @@ def test_a_sensor_only_claim_beside_a_labelled_sensor_fault_must_persist():
     assert d[1].label is get_label("F2") and d[1].held_by is None
 
 
+def test_a_neighbour_claim_begun_after_the_faulty_joints_evidence_but_before_its_label_is_held():
+    """bench_monitor: upperArm F1 labelled at 235 ms, its windows since 107 ms; foreArm's F2 windows from 207 ms."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    d = feed_arm(t, [("F1", "F10"), ("F1", "F10"), ("F1", "F2")], start=3)   # joint 1 begins one hop later
+    assert d[0].label is get_label("F1") and d[1].label is get_label("F10")
+    d = feed_arm(t, [("F1", "F2")] * 2, start=6)                             # joint 1 agrees 3 windows: held
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == NEIGHBOUR_HOLD
+
+
+def test_a_faulty_joints_label_that_lapses_and_returns_is_one_fault_for_the_hold():
+    """bench_monitor: foreArm F2 labelled, lapsed for 300 ms, back; wrist2's F1 windows began before the lapse."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F2", "F10")] * 3, start=3)                                # joint 0 labelled F2 at hop 5
+    feed_arm(t, [("F10", "F1")] * 3, start=6)                                # its windows lapse: F10 at hop 8
+    d = feed_arm(t, [("F2", "F1")] * 3, start=9)                             # and come back, labelled at hop 11
+    assert d[0].label is get_label("F2")
+    assert d[1].label is get_label("F10") and d[1].held_by == 0, "joint 1's claim began while joint 0 was labelled"
+
+
+def test_a_neighbour_label_that_lapsed_before_the_claim_began_holds_nothing():
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F2", "F10")] * 3, start=3)                                # joint 0 labelled F2
+    d = feed_arm(t, [("F10", "F10")] * 3, start=6)                           # ... and healthy again
+    assert d[0].label is get_label("F10")
+    d = feed_arm(t, [("F10", "F2")] * 3, start=9)                            # a later claim is joint 1's own
+    assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
 def test_an_actuator_fault_beside_a_sensor_fault_is_not_held():
     t = Tracker(2, debounce=3, confidence_threshold=0.6)
     feed_arm(t, [("F2", "F10")] * 3, start=0)

@@ -25,12 +25,17 @@ fault while
     controller acts on a wrong reading and disturbs the whole arm), or one was within
     RECOVERY_NS ago on any joint (the reading jumps back and the controller's correction
     disturbs the arm again);
-  - the new fault is a sensor gain or offset alone (F1, F2), its windows began to say so
-    after another joint was labelled with a sensor gain or offset fault, and they have not
-    yet agreed for NEIGHBOUR_HOLD_NS: the sensor estimator fits every joint's sensor at once,
-    and where the joints' regressors overlap (the inertia and gravity coupling of neighbours)
-    it shares a sensor error between them for a few hundred milliseconds. Faults that begin
-    together (their windows agree before either is labelled) are not held.
+  - the new fault is a sensor gain or offset alone (F1, F2), its windows have not yet agreed
+    for NEIGHBOUR_HOLD_NS, another joint's windows began to say a sensor gain or offset
+    fault before them, and that joint has been labelled with it at some hop since they
+    began: the sensor estimator fits every joint's sensor at once, and where the joints'
+    regressors overlap (the inertia and gravity coupling of neighbours) it shares a sensor
+    error between them for a few hundred milliseconds, on the neighbour before the faulty
+    joint is labelled too. A label that lapses and comes back within NEIGHBOUR_HOLD_NS is
+    the same fault: its windows began when the first label's did. A neighbour's label that
+    lapsed before the claim began holds nothing (bench_monitor: holding claims for 1.5 s
+    after a lapse held back the faulty joint itself, after a healthy neighbour's claim).
+    Faults whose windows begin to agree at the same hop are not held.
 A change to healthy is never held. The windows' agreement still counts, so a fault that
 persists is labelled at the first hop the hold allows; a transient has broken its run by
 then. A held joint's verdict names the joint and the reason (`held_by`, `held_because`).
@@ -73,6 +78,8 @@ class JointTrack:
     latched_jump: float = 0.0              # the onset jump that the latch belongs to (rad)
     last_jump: float = 0.0                 # the latest significant jump (rad)
     malfunction_ns: int | None = None      # the latest hop whose label was a sensor malfunction
+    evidence_since_ns: int = 0             # first window of the run that made the current label
+    sensor_fault: tuple[int, int] | None = None   # (evidence since, latest hop) of a sensor gain or offset label
 
 
 @dataclass(frozen=True)
@@ -122,13 +129,12 @@ class Tracker:
             track.candidate, track.run, track.run_since_ns = said, 1, stamp_ns
         else:
             track.run = 0
-        if track.current is not None and track.current.sensor is FaultKind.MALFUNCTION:
-            track.malfunction_ns = stamp_ns
+        self._record_sensor_labels(track, stamp_ns)
         held_by, because = None, ""
         if track.run >= self.debounce and said is not track.current:
             held_by, because = self._holder(j, said, stamp_ns, track.run_since_ns) if said.is_fault else (None, "")
             if held_by is None:
-                track.current, track.since_ns = said, stamp_ns
+                track.current, track.since_ns, track.evidence_since_ns = said, stamp_ns, track.run_since_ns
                 self._maybe_latch(track, hidden, stamp_ns)
         if track.latched is not None and track.current is not track.latched:
             track.latched = None   # another fault, agreed on for `debounce` windows
@@ -149,10 +155,23 @@ class Tracker:
                 return k, MALFUNCTION_HOLD
         if said.actuator is FaultKind.HEALTHY and said.sensor in (FaultKind.GAIN, FaultKind.OFFSET) \
                 and stamp_ns - run_since_ns < NEIGHBOUR_HOLD_NS:
-            for k, label in others:   # the first joint to show a sensor fault explains the later claims
-                if label.sensor in (FaultKind.GAIN, FaultKind.OFFSET) and self.tracks[k].since_ns < run_since_ns:
+            for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
+                if k != j and t.sensor_fault is not None and t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1]:
                     return k, NEIGHBOUR_HOLD
         return None, ""
+
+    @staticmethod
+    def _record_sensor_labels(track: JointTrack, stamp_ns: int) -> None:
+        """Note the label this hop began with: the holds read when a malfunction, a sensor gain or offset was."""
+        label = track.current
+        if label is None:
+            return
+        if label.sensor is FaultKind.MALFUNCTION:
+            track.malfunction_ns = stamp_ns
+        elif label.sensor in (FaultKind.GAIN, FaultKind.OFFSET):
+            # a label that lapsed less than NEIGHBOUR_HOLD_NS ago and came back is the same fault
+            lapsed = track.sensor_fault is None or stamp_ns - track.sensor_fault[1] >= NEIGHBOUR_HOLD_NS
+            track.sensor_fault = (track.evidence_since_ns if lapsed else track.sensor_fault[0], stamp_ns)
 
     def not_classified(self, j: int, state: State) -> Decision:
         track = self.tracks[j]
