@@ -124,6 +124,12 @@ def processes(tmp_path):
     procs.stop_all()
 
 
+# How long a test waits for a process to start, answer or say its first thing. A wait ends as soon
+# as its condition holds, so this costs nothing when the machine is quick; on a starved one (CI, or
+# 2 cores under 6 busy loops) the monitor took 65 s to print "monitoring" instead of 9 s.
+STARTUP_S = 180.0
+
+
 def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

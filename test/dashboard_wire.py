@@ -36,8 +36,8 @@ def recorded_logger(name: str) -> tuple[logging.Logger, Lines]:
     return log, lines
 
 
-def wait_until(predicate, timeout: float = 5.0) -> bool:
-    """Poll `predicate` every 20 ms for up to `timeout` seconds; True once it holds."""
+def wait_until(predicate, timeout: float = 30.0) -> bool:
+    """Poll `predicate` every 20 ms for up to `timeout` seconds (generous: it returns once it holds)."""
     return wait_for(predicate, timeout, interval=0.02)
 
 

@@ -141,7 +141,8 @@ def test_a_dns_rebinding_page_is_refused_by_its_host_header(door):
     assert status_code(rebinding) == 403 and "allowed_hosts" in body_of(rebinding)
     upgrade = exchange(door.port, door.upgrade(host=f"evil.example:{door.port}"), timeout=3)
     assert status_code(upgrade) == 403
-    assert status_code(exchange(door.port, door.upgrade(host=f"localhost:{door.port}"), timeout=1)) == 101
+    local = exchange(door.port, door.upgrade(host=f"localhost:{door.port}"), headers_only=True, timeout=10)
+    assert status_code(local) == 101
     assert wait_until(lambda: door.counters()["refused_host"] == 2)
 
 
@@ -149,8 +150,10 @@ def test_websockets_from_other_sites_are_refused_and_from_local_pages_served(doo
     assert status_code(exchange(door.port, door.upgrade(origin="https://evil.example"))) == 403
     assert status_code(exchange(door.port, door.upgrade(origin="null"))) == 403
     for allowed in ("http://localhost:3000", f"http://127.0.0.1:{door.port}", None):
-        assert status_code(exchange(door.port, door.upgrade(origin=allowed), timeout=1)) == 101, allowed
-    foxglove_app = status_code(exchange(door.port, door.upgrade(origin="https://app.foxglove.dev"), timeout=1))
+        accepted = exchange(door.port, door.upgrade(origin=allowed), headers_only=True, timeout=10)
+        assert status_code(accepted) == 101, allowed
+    foxglove_app = status_code(exchange(door.port, door.upgrade(origin="https://app.foxglove.dev"),
+                                        headers_only=True, timeout=10))
     assert foxglove_app == (101 if door.kind == "bridge" else 403)   # the page serves its own page only
     assert wait_until(lambda: door.counters()["refused_origin"] == (2 if door.kind == "bridge" else 3))
 
@@ -167,7 +170,7 @@ def test_past_max_connections_a_request_gets_503_and_idle_sockets_are_closed_and
             # the idle ones are cut off after the handshake timeout (1 s here), counted, and free their places
             assert all(sock.recv(1) == b"" for sock in idle)
             assert wait_until(lambda: door.counters()["idle_closed"] == 3 and door.counters()["open_connections"] == 0)
-            assert status_code(exchange(door.port, door.upgrade(), timeout=1)) == 101
+            assert status_code(exchange(door.port, door.upgrade(), headers_only=True, timeout=10)) == 101
             assert door.counters()["refused_capacity"] == 1
         finally:
             for sock in idle:
@@ -177,7 +180,7 @@ def test_past_max_connections_a_request_gets_503_and_idle_sockets_are_closed_and
 
 @pytest.mark.parametrize("kind", ["bridge", "page"])
 def test_refused_and_idle_connections_do_not_write_a_log_line_each(kind):
-    door = Door(kind, period_s=2.5)
+    door = Door(kind, period_s=6.0)   # longer than the 25 refusals take on a starved machine
     try:
         refuse_and_probe(door)
     finally:
@@ -191,8 +194,9 @@ def refuse_and_probe(door: Door) -> None:
         socket.create_connection(("127.0.0.1", door.port)).close()   # a port scan: connect, say nothing
     assert wait_until(lambda: door.counters()["refused_host"] == 20 and door.counters()["idle_closed"] == 5)
     assert len(door.lines.lines) == 1 and "evil.example" in door.lines.lines[0]   # the first one at once
-    time.sleep(3.0)                                                   # and a summary a period later
-    about = [line for line in door.lines.lines if "at most one such line per 2.5 s" in line]
+    assert wait_until(lambda: len(door.lines.lines) >= 2, 30)        # and a summary a period later
+    time.sleep(0.5)                                                   # ... and only one
+    about = [line for line in door.lines.lines if "at most one such line per 6 s" in line]
     assert len(about) == 2 and len(door.lines.lines) == 2, door.lines.lines
     assert "evil.example" in about[0] and "24 connections refused or closed" in about[1], about
     assert "19 wrong Host, 5 no request in time" in about[1]

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import websockets
 
-from conftest import REPO, Processes, executable, wait_for
+from conftest import REPO, STARTUP_S, Processes, executable, wait_for
 from dashboard_wire import body_of, exchange, get_request, status_code, upgrade_request
 from model_fixtures import monitor_model, trained_model
 
@@ -59,7 +59,7 @@ def stack(tmp_path_factory):
         info = Path(model).with_suffix(".json")
         page = procs.start([executable("dashboard"), "--ros-args", "-p", "port:=0",
                             *(["-p", f"model_info:={info}"] if info.is_file() else [])], env, "dashboard")
-        assert wait_for(lambda: PAGE_LINE.search(Processes.output(page)) or page.poll() is not None, 30)
+        assert wait_for(lambda: PAGE_LINE.search(Processes.output(page)) or page.poll() is not None, STARTUP_S)
         match = PAGE_LINE.search(Processes.output(page))
         assert match, f"dashboard did not start:\n{Processes.output(page)}"
         yield {"url": f"http://127.0.0.1:{match.group(1)}", "page": page, "port": int(match.group(1)), "domain": domain}

@@ -37,7 +37,7 @@ def test_both_subprotocols_get_the_same_channels_and_bytes_and_demand_follows(se
                 FoxgloveClient.connect(url, SUBPROTOCOL_SDK) as sdk:
             await v1.subscribe(["/joint_states"])
             await sdk.subscribe(["/joint_states"])
-            await asyncio.to_thread(wait_until, lambda: server.demand().get("/joint_states") == 2)
+            assert await asyncio.to_thread(wait_until, lambda: server.demand().get("/joint_states") == 2)
             for k in range(20):
                 server.publish(channel, 1_000 + k, b"\x00\x01\x00\x00" + bytes([k]) * 8)
             got = [[await client.next_message_on("/joint_states", 5) for _ in range(20)] for client in (v1, sdk)]
@@ -57,11 +57,11 @@ def test_removed_channels_are_unadvertised_and_new_ones_advertised_live(server):
     async def scenario():
         async with FoxgloveClient.connect(f"ws://127.0.0.1:{server.port}") as client:
             await client.subscribe(["/a"])
-            await asyncio.to_thread(wait_until, lambda: server.demand().get("/a") == 1)
+            assert await asyncio.to_thread(wait_until, lambda: server.demand().get("/a") == 1)
             server.remove_channel(first)
             server.add_channel("/b", SCHEMA, message_definition(SCHEMA))
             await client.wait_for_channels(["/b"])
-            await asyncio.to_thread(wait_until, lambda: client.channel_id("/a") is None)
+            assert await asyncio.to_thread(wait_until, lambda: client.channel_id("/a") is None)
             return client.channel_id("/a")
 
     assert asyncio.run(scenario()) is None
@@ -78,7 +78,7 @@ def test_fragmented_pings_and_oversized_messages(server):
             # a subscribe split over three frames is one message
             text = json.dumps({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": client.channel_id("/a")}]})
             await client.ws.send([text[:5], text[5:20], text[20:]])
-            await asyncio.to_thread(wait_until, lambda: server.demand().get("/a") == 1)
+            assert await asyncio.to_thread(wait_until, lambda: server.demand().get("/a") == 1)
             pong = await client.ws.ping()
             await asyncio.wait_for(pong, 5)
         async with websockets.connect(url, subprotocols=[SUBPROTOCOL_V1], max_size=None) as big:
@@ -104,7 +104,7 @@ def test_clients_numbering_subscriptions_differently_each_get_their_own_ids(serv
             b._next_subscription = 7
             await b.subscribe(["/joint_states"])     # 7
             await c.subscribe(["/joint_states"])     # 0, like a: framed once for both
-            await asyncio.to_thread(wait_until, lambda: server.demand().get("/joint_states") == 3)
+            assert await asyncio.to_thread(wait_until, lambda: server.demand().get("/joint_states") == 3)
             groups = len(server._groups)
             for k in range(10):
                 server.publish(channel, 5_000 + k, b"\x00\x01\x00\x00" + bytes([k]) * 4)
@@ -137,13 +137,13 @@ def test_a_client_that_falls_behind_keeps_only_the_newest_message_of_each_topic(
             sock.connect(("127.0.0.1", server.port))
             async with FoxgloveClient.connect(f"ws://127.0.0.1:{server.port}", sock=sock, max_queue=1) as slow:
                 ids = await slow.subscribe(["/joint_states", "/fault_label"])
-                await asyncio.to_thread(wait_until, lambda: server.demand().get("/fault_label") == 1)
+                assert await asyncio.to_thread(wait_until, lambda: server.demand().get("/fault_label") == 1)
                 server.publish(labels, 1, b"\x00\x01\x00\x00F6")
                 slow._reader.cancel()                 # stop reading: the socket fills up
                 server.attach_source(telemetry, telemetry_source)
-                await asyncio.to_thread(wait_until, lambda: not pending, 20)
+                assert await asyncio.to_thread(wait_until, lambda: not pending, 60)
                 server.publish(labels, 2, b"\x00\x01\x00\x00F7")   # a label change while it is behind
-                await asyncio.to_thread(wait_until, lambda: server.stats.dropped > 0, 10)
+                assert await asyncio.to_thread(wait_until, lambda: server.stats.dropped > 0, 60)
                 got = []
                 while True:                            # read again: everything it still gets
                     try:

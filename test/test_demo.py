@@ -4,7 +4,7 @@ import signal
 import subprocess
 import time
 
-from conftest import executable, wait_for
+from conftest import STARTUP_S, executable, wait_for
 from model_fixtures import write_untrained_model
 
 
@@ -72,7 +72,7 @@ def test_ctrl_c_stops_both_processes_cleanly(tmp_path, ros_env):
                              "--log-dir", str(tmp_path / "logs")], env=ros_env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        assert wait_for(lambda: len(children_of(demo.pid)) == 2, 30)
+        assert wait_for(lambda: len(children_of(demo.pid)) == 2, STARTUP_S)
         kids = children_of(demo.pid)
         time.sleep(6.0)
         demo.send_signal(signal.SIGINT)

@@ -9,7 +9,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from conftest import Spinner, executable, wait_for
+from conftest import STARTUP_S, Spinner, executable, wait_for
 from model_fixtures import write_untrained_model
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -45,7 +45,8 @@ class Harness:
         self.node.create_subscription(DiagnosticArray, "fault_label", self.labels.append, QOS)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self.diagnostics.append, QOS)
         self.spinner = Spinner(context, self.monitor, self.node)
-        wait_for(lambda: self.states.get_subscription_count() and self.commands.get_subscription_count(), 10)
+        assert wait_for(lambda: self.states.get_subscription_count() and self.commands.get_subscription_count(), 30), \
+            "the monitor never subscribed /joint_states and /joint_commands"
 
     def close(self):
         self.spinner.close()
@@ -114,12 +115,12 @@ def test_fault_label_contract_and_stale(harness, streams):
         assert float(values["latency_ms"]) >= 0
     # the stream stops: every joint goes STALE within the timeout
     n = len(harness.labels)
-    assert wait_for(lambda: any(all(level_int(s.level) == 3 for s in m.status) for m in harness.labels[n:]), 5)
+    assert wait_for(lambda: any(all(level_int(s.level) == 3 for s in m.status) for m in harness.labels[n:]), 30)
 
 
 def test_diagnostics_follow_diagnostic_updater_conventions(harness, streams):
     publish_run(harness, streams, 7_000 * 1_000 * MS, range(1500))
-    assert wait_for(lambda: harness.latest_diagnostics("inference") is not None, 5)
+    assert wait_for(lambda: harness.latest_diagnostics("inference") is not None, 30)
     time.sleep(1.1)
     names = {s.name for m in harness.diagnostics for s in m.status}
     for task in ("input joint_states", "input joint_commands", "buffers", "inference",
@@ -152,7 +153,12 @@ def test_every_bad_input_is_counted_and_the_node_keeps_going(harness, streams):
         return [stamp, names, pos, eff, ref, vel]
 
     publish_run(harness, streams, start, range(700), mutate=corrupt)
-    time.sleep(1.3)
+
+    def counted():   # /diagnostics comes at 1 Hz: wait for one that has seen the whole run
+        d = harness.latest_diagnostics("input joint_states")
+        return d is not None and int(status_values(d)["dropped_samples"]) >= 10
+
+    assert wait_for(counted, 30), harness.latest_diagnostics("input joint_states")
     values = status_values(harness.latest_diagnostics("input joint_states"))
     assert int(values["rejected_non_finite"]) == 1
     assert int(values["rejected_length_mismatch"]) == 1
@@ -163,15 +169,15 @@ def test_every_bad_input_is_counted_and_the_node_keeps_going(harness, streams):
     # still alive and labelling after all of it
     n = len(harness.labels)
     publish_run(harness, streams, start, range(700, 1000))
-    assert wait_for(lambda: len(harness.labels) > n, 5)
+    assert wait_for(lambda: len(harness.labels) > n, 30)
 
 
 def test_time_going_backwards_resets_once_and_recovers(harness, streams):
     publish_run(harness, streams, 11_000 * 1_000 * MS, range(400))
     publish_run(harness, streams, 1_000 * 1_000 * MS, range(400, 800))  # a restarted simulator
     counters = harness.monitor.pipeline.streams["joint_states"].counters
-    assert wait_for(lambda: counters.restarts == 1, 5)
-    assert wait_for(lambda: harness.monitor.pipeline.buffer_fill()[0] > 0.35, 5)
+    assert wait_for(lambda: counters.restarts == 1, 30)
+    assert wait_for(lambda: harness.monitor.pipeline.buffer_fill()[0] > 0.35, 30)
     assert harness.monitor.pipeline.streams["joint_commands"].counters.restarts == 1
 
 
@@ -185,7 +191,7 @@ def test_without_joint_commands_the_sensor_side_alone_is_diagnosed(harness, stre
     def sensor_only(msg):
         return all(status_values(s)["state"] in ("sensor_only", "low_confidence") for s in msg.status)
 
-    assert wait_for(lambda: harness.labels and sensor_only(harness.labels[-1]), 5)
+    assert wait_for(lambda: harness.labels and sensor_only(harness.labels[-1]), 30)
     for status in harness.labels[-1].status:
         if status_values(status)["state"] == "sensor_only" and status_values(status)["label"]:
             assert "actuator not assessed (no /joint_commands)" in status.message
@@ -199,7 +205,7 @@ def test_an_eq12_model_without_joint_commands_makes_no_fault_claims(rclpy_contex
         for k in range(500):
             h.publish(start + k * MS, JOINT_NAMES, streams["q_sensor"][k], streams["tau_meas"][k], None)
             time.sleep(0.0005)
-        assert wait_for(lambda: h.labels and h.labels[-1].status[0].message.startswith("no reference"), 5)
+        assert wait_for(lambda: h.labels and h.labels[-1].status[0].message.startswith("no reference"), 30)
         assert all(level_int(s.level) == 1 and status_values(s)["label"] == "" for s in h.labels[-1].status)
     finally:
         h.close()
@@ -244,5 +250,5 @@ def test_bad_parameter_at_startup_is_refused(ros_env, model_file):
 
 
 def test_help():
-    result = subprocess.run([executable("monitor"), "--help"], capture_output=True, text=True, timeout=30)
+    result = subprocess.run([executable("monitor"), "--help"], capture_output=True, text=True, timeout=STARTUP_S)
     assert result.returncode == 0 and "confidence_threshold" in result.stdout

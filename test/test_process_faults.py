@@ -19,7 +19,7 @@ import pytest
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from conftest import Spinner, executable, wait_for
+from conftest import STARTUP_S, Spinner, executable, wait_for
 from model_fixtures import monitor_model
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -106,7 +106,7 @@ def start_sim(processes, env):
     return processes.start([executable("sim_joint")], env, "sim_joint")
 
 
-def wait_for_labels(watch: Watch, after: float, procs, timeout: float = 60.0) -> Label:
+def wait_for_labels(watch: Watch, after: float, procs, timeout: float = STARTUP_S) -> Label:
     """The first message after `after` with a debounced label on every joint (generous: start-up on a busy machine)."""
     def found():
         return next((m for m in watch.after(after) if m.labelled), None)
@@ -139,6 +139,10 @@ def start_and_settle(processes, env, watch: Watch, model_path: str):
 def test_monitor_killed_and_restarted_resumes_labelling_within_one_window_and_the_debounce(
         processes, ros_env, watch, model_path):
     model = load_model(model_path)
+    # UDP only, no shared memory: Fast DDS 2.14's shared-memory transport can leave a restarted reader
+    # matched but fed nothing after its predecessor was SIGKILLed (eProsima/Fast-DDS#5469, #5053); seen
+    # once on CI as a second monitor with no /joint_states for 60 s. Both issues are open upstream.
+    ros_env = dict(ros_env, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     first_monitor = start_monitor(processes, ros_env, model_path)
     sim = start_sim(processes, ros_env)
     wait_for_labels(watch, 0.0, [first_monitor, sim])
@@ -166,23 +170,26 @@ def test_monitor_killed_and_restarted_resumes_labelling_within_one_window_and_th
 def test_killed_simulator_makes_every_joint_stale_within_the_timeout_and_never_a_fault(
         processes, ros_env, watch, model_path):
     monitor, sim, last_labels = start_and_settle(processes, ros_env, watch, model_path)
+    killed = time.monotonic()   # read before the kill: read after, a descheduled test thread reads it late
     sim.send_signal(signal.SIGKILL)
-    killed = time.monotonic()
-    assert wait_for(lambda: any(m.stale for m in watch.after(killed)), 10)
-    stale = next(m for m in watch.after(killed) if m.stale)
-    # Not before stale_timeout (less the hop a last message may have been in flight). How soon after it
-    # is a matter of the machine's load (0.74 s seen on a loaded one): the exact timeout is tested on the
-    # pipeline's own clock (test_pipeline.test_stale_after_timeout); here it must come within the wait.
-    assert stale.received - killed >= STALE_TIMEOUT_S - HOP_MS / 1000, (
-        f"STALE {stale.received - killed:.3f} s after the kill, before stale_timeout {STALE_TIMEOUT_S} s")
+    assert wait_for(lambda: any(m.stale for m in watch.after(killed)), 30)
     time.sleep(1.0)
     after = watch.after(killed)
+    # The STALE that the kill caused begins the final run of STALE messages. A starved simulator may
+    # have paused past stale_timeout just before (its "behind the wall clock" warning): a STALE, then
+    # labels again. How soon after the kill it comes is a matter of the machine's load (0.74 s seen on
+    # a loaded one): the exact timeout is tested on the pipeline's own clock (test_pipeline).
+    first = next((i for i in range(len(after)) if all(m.stale for m in after[i:])), None)
+    assert first is not None, f"not STALE at the end, 1 s after the first STALE: {after[-1]}"
+    stale = after[first]
+    assert stale.received - killed >= STALE_TIMEOUT_S - HOP_MS / 1000, (
+        f"STALE {stale.received - killed:.3f} s after the kill, before stale_timeout {STALE_TIMEOUT_S} s")
     assert monitor.poll() is None
     for m in after:   # the kill changes no label ...
         for joint, label in m.labels.items():
             assert label == last_labels[joint], f"{joint}: label {last_labels[joint]} became {label} after the kill"
-    for m in after[after.index(stale):]:   # ... and from STALE on, nothing claims a fault
-        assert m.stale and ERROR not in m.levels.values(), f"not STALE after the simulator died: {m}"
+    for m in after[first:]:   # ... and from STALE on, nothing claims a fault
+        assert ERROR not in m.levels.values(), f"a fault claimed after the simulator died: {m}"
 
 
 def test_paused_simulator_reports_the_gap_and_resumes_without_a_false_fault(processes, ros_env, watch, model_path):

@@ -17,9 +17,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader, AnyReaderError
 from sensor_msgs.msg import JointState
 
-from conftest import executable, wait_for
+from conftest import STARTUP_S, executable, wait_for
 
-from fault_monitor.bag import read_bag
+from fault_monitor.bag import BagError, read_bag
 from fault_monitor.ros.fault_label import TruthEntry, fault_truth_message, status_values
 from fault_monitor.labels import get_label
 from sim_joint.messages import joint_state
@@ -52,20 +52,34 @@ def publisher_node(rclpy_context):
     node.destroy_node()
 
 
+def recorded(out) -> dict[str, int]:
+    """Messages per topic in the recorder's file so far (its complete chunks; {} before the first)."""
+    try:
+        return read_bag(out)[1].messages
+    except BagError:   # not yet a file, or an empty one
+        return {}
+
+
 def _record_and_publish(node, processes, ros_env, out, extra=()):
-    """Start `record`, then publishers on `node` (found by discovery), publish; returns the recorder process."""
-    proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "/fault_truth", *extra],
-                           ros_env, name="record")
+    """Start `record`, publish on `node` once it subscribes, and wait until the file holds it all.
+
+    Chunks of 0.2 s: the wait reads the file while it is written. A fixed sleep before the stop lost
+    messages still in flight on a loaded machine (the recorder stops without draining DDS).
+    """
+    proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "/fault_truth",
+                            "--chunk-seconds", "0.2", *extra], ros_env, name="record")
     states = node.create_publisher(JointState, "/joint_states",
                                    QoSProfile(depth=COUNT, reliability=ReliabilityPolicy.RELIABLE))
     truth = node.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS)
     truth.publish(_truth())  # before the recorder subscribes: it must get it as a late joiner
-    subscribed = wait_for(lambda: states.get_subscription_count() and truth.get_subscription_count(), 30)
+    subscribed = wait_for(lambda: states.get_subscription_count() and truth.get_subscription_count(), STARTUP_S)
     assert subscribed, f"record never subscribed:\n{processes.output(proc)}"
     assert proc.poll() is None
     for k in range(COUNT):
         states.publish(_state(k))
         time.sleep(0.002)
+    expected = {"/joint_states": COUNT, "/fault_truth": 1}
+    assert wait_for(lambda: recorded(out) == expected, STARTUP_S), f"{recorded(out)}\n{processes.output(proc)}"
     return proc
 
 
@@ -84,7 +98,6 @@ def _check_states(states: list) -> None:
 def test_stopped_by_signal_writes_a_complete_bag(publisher_node, processes, ros_env, tmp_path, stop_signals):
     out = tmp_path / "run.mcap"
     proc = _record_and_publish(publisher_node, processes, ros_env, out)
-    time.sleep(0.5)  # delivery of the last messages
     for stop_signal in stop_signals:
         proc.send_signal(stop_signal)
         time.sleep(0.02)
@@ -108,8 +121,7 @@ def test_stopped_by_signal_writes_a_complete_bag(publisher_node, processes, ros_
 
 def test_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(publisher_node, processes, ros_env, tmp_path):
     out = tmp_path / "killed.mcap"
-    proc = _record_and_publish(publisher_node, processes, ros_env, out, ["--chunk-seconds", "0.2"])
-    time.sleep(1.0)  # > the chunk period: the flush timer has closed the last chunk
+    proc = _record_and_publish(publisher_node, processes, ros_env, out)   # ... until the file holds it all
     proc.kill()
     proc.wait(timeout=10)
     assert "subscribed to /fault_truth (diagnostic_msgs/msg/DiagnosticArray, 1 publisher)" in processes.output(proc)
@@ -140,8 +152,11 @@ def test_a_latched_topic_gets_one_sample_per_publisher(rclpy_context, publisher_
         publisher_node.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS).publish(_truth())
         out = tmp_path / "latched.mcap"
         proc = processes.start([executable("record"), "-o", str(out), "/fault_truth"], ros_env, name="record")
-        assert wait_for(lambda: "subscribed to /fault_truth" in processes.output(proc), 30), processes.output(proc)
-        time.sleep(1.0)  # delivery of the latched samples (a publisher discovered later still delivers its own)
+        subscribed = wait_for(lambda: "subscribed to /fault_truth" in processes.output(proc), STARTUP_S)
+        assert subscribed, processes.output(proc)
+        # delivery of the latched samples (a publisher discovered later still delivers its own)
+        assert wait_for(lambda: recorded(out) == {"/fault_truth": 2}, STARTUP_S), recorded(out)
+        time.sleep(1.0)   # and no third one comes
         assert processes.stop(proc) == 0, processes.output(proc)
     finally:
         other.destroy_node()
@@ -155,7 +170,6 @@ def test_a_signal_after_the_stop_does_not_kill_the_recorder(publisher_node, proc
     a KeyboardInterrupt), because a stopped node keeps the stop signals ignored until exit."""
     out = tmp_path / "late.mcap"
     proc = _record_and_publish(publisher_node, processes, ros_env, out)
-    time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
     while proc.poll() is None:
         proc.send_signal(signal.SIGINT)

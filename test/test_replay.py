@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import executable, wait_for
+from conftest import STARTUP_S, executable, wait_for
 from model_fixtures import write_untrained_model
 from replay_bags import replay_in_process, write_bag
 
@@ -200,23 +200,29 @@ def test_live_replay_feeds_a_running_monitor(tmp_path, streams, model_path, ros_
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
+    from fault_monitor.ros.qos import FAULT_LABEL_QOS
+
     bag = write_bag(tmp_path / "live.mcap", streams)
     monitor = processes.start([executable("monitor"), "--ros-args", "-p", f"model_path:={model_path}"], ros_env)
-    assert wait_for(lambda: "monitoring" in processes.output(monitor), 60), processes.output(monitor)
+    assert wait_for(lambda: "monitoring" in processes.output(monitor), STARTUP_S), processes.output(monitor)
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
     try:
         node = rclpy.create_node("live_listener", context=context)
         labels = []
-        node.create_subscription(DiagnosticArray, "fault_label", labels.append, 100)
+        # transient local as the monitor publishes it: a listener matched late still gets the history
+        node.create_subscription(DiagnosticArray, "fault_label", labels.append, FAULT_LABEL_QOS)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        deadline = time.monotonic() + STARTUP_S   # matched before the 2 s bag plays
+        while time.monotonic() < deadline and not node.count_publishers("fault_label"):
+            executor.spin_once(timeout_sec=0.1)
         # the player waits for the monitor's subscriptions before its first message
         player = processes.start([executable("replay"), str(bag), "--live", "--speed", "1.0"], ros_env)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + STARTUP_S
         while time.monotonic() < deadline and not any(status_values(m.status[0])["raw_label"] for m in labels):
             executor.spin_once(timeout_sec=0.1)
         assert any(status_values(m.status[0])["raw_label"] for m in labels), processes.output(player)
-        assert player.wait(timeout=30) == 0
+        assert player.wait(timeout=STARTUP_S) == 0
     finally:
         rclpy.try_shutdown(context=context)

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from conftest import Spinner, executable, wait_for
+from conftest import STARTUP_S, Spinner, executable, wait_for
 from install_space import colcon_install
 from model_fixtures import write_untrained_model
 
@@ -246,12 +246,12 @@ def test_params_file_and_remapping_from_the_install_space(installed_nodes, name)
     tools = RosTools(context)
     try:
         names = lambda: [n for n, _ in tools.node.get_node_names_and_namespaces()]  # noqa: E731
-        assert wait_for(lambda: node in names() or proc.poll() is not None, 60), names()
+        assert wait_for(lambda: node in names() or proc.poll() is not None, STARTUP_S), names()
         assert proc.poll() is None, Path(log).read_text(errors="replace")[-3000:]
         assert tools.get(f"/{node}", list(params)) == params
         if topic is not None:
             endpoints = lambda: tools.publishers(topic) + tools.subscribers(topic)  # noqa: E731
-            assert wait_for(lambda: any(e.node_name == node for e in endpoints()), 30), \
+            assert wait_for(lambda: any(e.node_name == node for e in endpoints()), STARTUP_S), \
                 f"{node} has nothing on {topic}: {tools.node.get_topic_names_and_types()}"
         assert tools.set(f"/{node}", "use_sim_time", False).successful
     finally:
@@ -292,10 +292,17 @@ def test_fault_label_and_diagnostics_for_rqt_and_late_joiners(rclpy_context, ros
         assert offer.reliability == ReliabilityPolicy.RELIABLE
         assert offer.durability == DurabilityPolicy.TRANSIENT_LOCAL, "/fault_label does not keep a history"
         # a dashboard joining now, with the documented QoS, gets the recent labels at once
-        joined_ns = time_ns(labels[-1].header.stamp)
+        # History, not live: a message the live reader had already had when this one received it. (Not
+        # "older than the join": matching may take seconds on a loaded machine, and the history moves on.)
         late: list = []
-        node.create_subscription(DiagnosticArray, "/fault_label", late.append, FAULT_LABEL_QOS)
-        assert wait_for(lambda: sum(time_ns(m.header.stamp) <= joined_ns for m in late) >= min(40, LABEL_HISTORY), 10)
+        history: list = []
+
+        def on_late(m):
+            late.append(m)
+            history.append(time_ns(m.header.stamp) <= time_ns(labels[-1].header.stamp))
+
+        node.create_subscription(DiagnosticArray, "/fault_label", on_late, FAULT_LABEL_QOS)
+        assert wait_for(lambda: sum(history) >= min(40, LABEL_HISTORY), 60), f"{sum(history)} of {len(late)}"
         stamps = [time_ns(m.header.stamp) for m in late]
         assert stamps == sorted(stamps)
         # One message per hop; STALE ones (before the first sample, or during a silence) carry the newest

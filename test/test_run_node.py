@@ -23,6 +23,7 @@ NODE = textwrap.dedent('''
         def __init__(self):
             super().__init__("flaky")
             self.healthy_ticks = 0
+            self.broken_ticks = 0
             self.failing = sys.argv[2] == "flaky"
             self.create_timer(0.01, self.on_broken_timer)
             if self.failing:
@@ -31,6 +32,7 @@ NODE = textwrap.dedent('''
                 self.create_subscription(String, "chatter", self.on_message, 10)
 
         def on_broken_timer(self):
+            self.broken_ticks += 1
             raise ZeroDivisionError("broken timer")
 
         def on_healthy_timer(self):
@@ -40,9 +42,12 @@ NODE = textwrap.dedent('''
         def on_message(self, msg):
             raise ValueError(f"cannot handle {msg.data}")
 
+    # Done by what happened, not by a clock: on a loaded machine start-up eats any fixed span and
+    # rcl timers skip the periods they miss. 90 s at most.
     start = time.monotonic()
     code = run_node("flaky", Flaky, [], executor=sys.argv[1], max_consecutive_failures=int(sys.argv[3]),
-                    finished=lambda node: time.monotonic() - start > 2.0,
+                    finished=lambda node: (node.healthy_ticks >= 20 and node.broken_ticks > 110)
+                    or time.monotonic() - start > 90.0,
                     on_stop=lambda node: print(f"healthy ticks: {node.healthy_ticks}", flush=True))
     sys.exit(code)
 ''')
@@ -53,7 +58,7 @@ def run(tmp_path, ros_env, executor: str, mode: str, max_failures: int) -> subpr
     script.write_text(NODE)
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / "ros_log"))
     return subprocess.run([sys.executable, str(script), executor, mode, str(max_failures)], env=env, cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=180)
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])
@@ -61,14 +66,15 @@ def test_failing_callbacks_are_logged_once_counted_and_the_node_keeps_running(tm
     result = run(tmp_path, ros_env, executor, "flaky", 1000)
     assert result.returncode == 0, result.stderr[-3000:]
     healthy = int(result.stdout.split("healthy ticks: ")[1].split()[0])
-    assert healthy >= 20, result.stdout  # 2 s of a 20 Hz timer, still ticking beside the failures
+    assert healthy >= 20, result.stdout  # a 20 Hz timer still ticking beside the failures
     log = result.stderr
     assert log.count("Traceback") == 2, log  # once per kind of failure, not once per failure
     assert log.count("ZeroDivisionError: broken timer") == 1 and log.count("ValueError: cannot handle tick") == 1
     assert "FATAL" not in log  # the executor never saw them (EventsExecutor logs FATAL for each)
-    summary = log.split("callback failures since the last report: ")[-1]
-    repeats = int(summary.split("in on_broken_timer: ")[1].split(" more")[0])
-    assert repeats >= 100, summary  # 100 Hz for 2 s, counted
+    summaries = log.split("callback failures since the last report: ")[1:]   # every 10 s, and at the stop
+    repeats = sum(int(s.split("in on_broken_timer: ")[1].split(" more")[0]) for s in summaries
+                  if "in on_broken_timer: " in s.split("\n")[0])
+    assert repeats >= 100, summaries  # every failure after the first, counted
     files = list((tmp_path / "ros_log").glob("*.log"))
     assert files and any("ZeroDivisionError: broken timer" in f.read_text(errors="replace") for f in files)
 

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import REPO, executable, wait_for
+from conftest import REPO, STARTUP_S, executable, wait_for
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import HEALTHY
@@ -82,7 +82,7 @@ def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
     schedule = tmp_path / "schedule.yaml"
     schedule.write_text(f"faults:\n  - {{at: {onset_s}, joint: {fault_joint}, label: {fault}}}\n")
     monitor = processes.start([executable("monitor")], ros_env)
-    assert wait_for(lambda: "monitoring" in processes.output(monitor), 60), processes.output(monitor)
+    assert wait_for(lambda: "monitoring" in processes.output(monitor), STARTUP_S), processes.output(monitor)
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
     labels, truth = [], []

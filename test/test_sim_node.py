@@ -8,7 +8,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from conftest import Spinner, executable
+from conftest import STARTUP_S, Spinner, executable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -96,7 +96,7 @@ def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(run
     assert result.successful, result.reason
     injected_at = time.monotonic()
     onset = None
-    while time.monotonic() - injected_at < 3.0 and onset is None:
+    while time.monotonic() - injected_at < 30.0 and onset is None:   # generous: a loaded machine
         time.sleep(0.05)
         for m in rec.truth:
             label = labels_by_joint(m).get("wrist1_joint")
@@ -106,11 +106,11 @@ def test_streams_1khz_with_stamps_exactly_1ms_apart_and_injects_by_parameter(run
     assert onset is not None, "F7 on wrist1_joint never appeared on /fault_truth"
     # ... and in the stream: a limp actuator delivers no torque, so the measured effort
     # drops to noise. Selected by stamp: under load the listener may lag behind.
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and sum(e[0] > onset + 50 * 1_000_000 for e in rec.efforts) < 200:
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and sum(e[0] > onset + 50 * 1_000_000 for e in rec.efforts) < 50:
         time.sleep(0.05)
     after = [e[2][3] for e in rec.efforts if e[0] > onset + 50 * 1_000_000]
-    assert len(after) >= 200
+    assert len(after) >= 50, f"{len(after)} samples after the onset in 60 s"
     assert np.abs(after).max() < 0.2, "wrist1 effort should be noise only (rho = 0)"
 
 
@@ -126,7 +126,7 @@ def test_bad_runtime_parameters_are_rejected_with_a_reason(running_sim):
 
 def test_periodic_truth_reports_every_joint(running_sim):
     _, _, rec = running_sim
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 60   # truth_period is 1 s of sensor time: on a loaded machine, more wall time
     while len(rec.truth) < 2 and time.monotonic() < deadline:
         time.sleep(0.1)
     assert len(rec.truth) >= 2
@@ -142,7 +142,7 @@ def test_a_failing_simulation_thread_stops_the_node_and_says_why(rclpy_context):
 
         sim.sim.advance = diverged
         sim.start()
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 30
         while not sim.finished.is_set() and time.monotonic() < deadline:
             time.sleep(0.02)
         assert sim.finished.is_set() and sim.failure == "FloatingPointError: integrator diverged"
@@ -156,7 +156,7 @@ def test_use_sim_time_is_accepted(ros_env):
     assert result.returncode == 0 and "duration reached" in result.stderr, result.stderr
 
 
-def run_sim(args, env, timeout=30):
+def run_sim(args, env, timeout=STARTUP_S):
     return subprocess.run([executable("sim_joint"), *args], env=env, capture_output=True, text=True, timeout=timeout)
 
 
@@ -190,7 +190,7 @@ def test_bad_parameters_are_refused_at_startup(ros_env, param, expected):
 
 
 def test_help_needs_no_ros_graph():
-    result = subprocess.run([executable("sim_joint"), "--help"], capture_output=True, text=True, timeout=30)
+    result = subprocess.run([executable("sim_joint"), "--help"], capture_output=True, text=True, timeout=STARTUP_S)
     assert result.returncode == 0 and "fault.wrist1_joint" in result.stdout
 
 
@@ -199,5 +199,5 @@ def test_schedule_file_drives_faults_and_duration_ends_the_run(tmp_path, ros_env
     schedule.write_text("faults:\n  - {at: 0.5, joint: foreArm_joint, label: F4}\n")
     proc = processes.start([executable("sim_joint"), "--ros-args", "-p", f"schedule:={schedule}", "-p",
                             "duration:=1.5", "-p", "speed:=2.0"], ros_env)
-    assert proc.wait(timeout=30) == 0, processes.output(proc)
+    assert proc.wait(timeout=STARTUP_S) == 0, processes.output(proc)
     assert "duration reached: 1500 samples" in processes.output(proc)
