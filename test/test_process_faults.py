@@ -141,7 +141,7 @@ def test_monitor_killed_and_restarted_resumes_labelling_within_one_window_and_th
     model = load_model(model_path)
     # UDP only, no shared memory: Fast DDS 2.14's shared-memory transport can leave a restarted reader
     # matched but fed nothing after its predecessor was SIGKILLed (eProsima/Fast-DDS#5469, #5053); seen
-    # once on CI as a second monitor with no /joint_states for 60 s. Both issues are open upstream.
+    # once in a full run here as a second monitor with no /joint_states for 60 s. Both issues are open upstream.
     ros_env = dict(ros_env, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     first_monitor = start_monitor(processes, ros_env, model_path)
     sim = start_sim(processes, ros_env)

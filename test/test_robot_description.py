@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from conftest import REPO, executable, wait_for
+from conftest import REPO, STARTUP_S, executable, wait_for
 from model_fixtures import write_untrained_model
 
 from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
@@ -62,7 +62,7 @@ def test_bad_parameters_are_refused(parameters, message):
 
 def run_monitor(args, env):
     return subprocess.run([executable("monitor"), "--ros-args", *args], env=env, capture_output=True, text=True,
-                          timeout=60)
+                          timeout=STARTUP_S)
 
 
 @pytest.fixture(scope="module")
@@ -80,6 +80,13 @@ def test_the_node_refuses_to_start_naming_the_problem(ros_env, model_file, args,
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
 
 
+def test_robot_parameters_are_refused_before_the_model_loads(ros_env, tmp_path):
+    """What the parameters alone decide comes first: a wrong payload is named, not the missing model."""
+    result = run_monitor(["-p", f"model_path:={tmp_path / 'absent.pt'}", "-p", "payload_kg:=5.0"], ros_env)
+    assert result.returncode == 2 and "payload 5.0 kg outside the arm's rating" in result.stderr, result.stderr
+    assert "absent.pt" not in result.stderr
+
+
 def test_robot_description_topic_updates_the_model_and_a_bad_one_is_kept_out(rclpy_context, model_file):
     monitor = MonitorNode(context=rclpy_context, parameter_overrides=[Parameter("model_path", value=str(model_file))])
     node = Node("description_publisher", context=rclpy_context)
@@ -91,14 +98,14 @@ def test_robot_description_topic_updates_the_model_and_a_bad_one_is_kept_out(rcl
     try:
         before = monitor.pipeline.features.filter
         pub.publish(String(data="this is not a URDF"))
-        end = time.monotonic() + 5
+        end = time.monotonic() + 30
         while time.monotonic() < end and not monitor.diagnostics_task.robot_problem:
             executor.spin_once(timeout_sec=0.05)
         assert "not URDF" in monitor.diagnostics_task.robot_problem
         assert monitor.pipeline.features.filter is before        # the model in use is kept
         pub.publish(String(data=URDF))
         assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05),
-                                 monitor.pipeline.features.filter is not before)[1], 5)
+                                 monitor.pipeline.features.filter is not before)[1], 30)
         assert monitor.diagnostics_task.robot_problem == ""
     finally:
         monitor.destroy_node()

@@ -60,14 +60,18 @@ class MonitorNode(Node):
         problem = first_problem(PARAMETERS, values)
         if problem:
             raise StartupError(f"parameter {problem}")
+        joints = tuple(values["joints"])
+        self.robot_parameters = robot_parameters(values)
+        try:   # what the parameters alone decide, before the model is read: named whatever the model file
+            self.robot_parameters.check(len(joints))
+            self.calibration = Calibration.load(values["calibration"]) if values["calibration"] else None
+        except (RobotModelError, ValueError) as exc:
+            raise StartupError(str(exc)) from None
         try:
             model = load_model(values["model_path"] or str(default_model_path()))
         except ModelLoadError as exc:
             raise StartupError(f"model: {exc}") from None
-        joints = tuple(values["joints"])
-        self.robot_parameters = robot_parameters(values)
         try:
-            self.calibration = Calibration.load(values["calibration"]) if values["calibration"] else None
             robot = self._robot(values["robot_description"] or None) if model.spec.kind == "residual" else None
             config = PipelineConfig(joints=joints, hop=int(values["hop_ms"]), debounce=int(values["debounce"]),
                                     confidence_threshold=float(values["confidence_threshold"]),
