@@ -63,8 +63,8 @@ def recorded(out) -> dict[str, int]:
 def _record_and_publish(node, processes, ros_env, out, extra=()):
     """Start `record`, publish on `node` once it subscribes, and wait until the file holds it all.
 
-    Chunks of 0.2 s: the wait reads the file while it is written. A fixed sleep before the stop lost
-    messages still in flight on a loaded machine (the recorder stops without draining DDS).
+    Chunks of 0.2 s: the wait reads the file while it is written, so these tests check the stop
+    itself; what the drain saves is test_a_stop_right_after_a_burst_writes_what_had_been_sent's.
     """
     proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "/fault_truth",
                             "--chunk-seconds", "0.2", *extra], ros_env, name="record")
@@ -189,6 +189,8 @@ def test_help_needs_no_ros_graph():
     (["joint_states"], "topic names must be absolute"),
     (["--all", "/joint_states"], "give topics or --all"),
     (["--chunk-seconds", "0"], "--chunk-seconds must be > 0"),
+    (["--drain-seconds", "-1"], "--drain-seconds must be >= 0"),
+    (["--drain-seconds", "nan"], "--drain-seconds must be >= 0"),
     (["-o", "/nonexistent_dir/x.mcap"], "record: /nonexistent_dir/x.mcap: cannot create the bag"),
     (["-o", "{tmp}/x.mcap", "--ros-args", "-p"], "record: cannot start ROS: failed to initialize rcl"),
 ])
@@ -206,3 +208,24 @@ def test_existing_output_is_not_replaced(tmp_path, ros_env):
     result = subprocess.run([executable("record"), "-o", str(out)], capture_output=True, text=True, timeout=60,
                             env=ros_env)
     assert result.returncode == 2 and "exists" in result.stderr and out.read_bytes() == b"precious"
+
+
+def test_a_stop_right_after_a_burst_writes_what_had_been_sent(publisher_node, processes, ros_env, tmp_path):
+    """SIGINT the moment the last of a burst is published: the recorder drains what DDS holds for it
+    before closing the bag. Without the drain it stopped on the next executor slice and the messages
+    still queued for its callbacks were lost, with "wrote N messages" reporting fewer than were sent."""
+    out = tmp_path / "burst.mcap"
+    burst = 500   # within the recorder's history depth (1000): none may be dropped for lack of room
+    proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "--chunk-seconds", "0.2"],
+                           ros_env, name="record")
+    states = publisher_node.create_publisher(JointState, "/joint_states",
+                                             QoSProfile(depth=burst, reliability=ReliabilityPolicy.RELIABLE))
+    assert wait_for(lambda: states.get_subscription_count(), STARTUP_S), processes.output(proc)
+    assert wait_for(lambda: "subscribed to /joint_states" in processes.output(proc), STARTUP_S)
+    for k in range(burst):
+        states.publish(_state(k))
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0, processes.output(proc)
+    assert f"wrote {burst} messages" in processes.output(proc), processes.output(proc)
+    _, report = read_bag(out)
+    assert report.ok and report.messages == {"/joint_states": burst}

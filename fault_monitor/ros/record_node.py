@@ -10,7 +10,9 @@ one appears. The subscription adapts to the publishers' offers as rosbag2 does (
 only if every publisher is, transient local only if every publisher is) and the offers
 are stored with the channel, so `ros2 bag play` offers them again. Log time is the
 receive time on the node's clock.
-Ctrl-C (SIGINT) or SIGTERM: the bag is closed and complete. SIGKILL: the file stays
+Ctrl-C (SIGINT) or SIGTERM: the messages already received are written (the recorder keeps
+reading until its topics are quiet for 50 ms, at most --drain-seconds), then the bag is
+closed and complete. SIGKILL: the file stays
 readable up to its last chunk; chunks close every --chunk-seconds (default 1 s), also
 when messages stop coming.
 """
@@ -32,6 +34,7 @@ from fault_monitor.ros.run import run_node
 DEFAULT_TOPICS = ("/joint_states", "/joint_commands", "/fault_truth", "/fault_label", "/diagnostics")
 DISCOVERY_PERIOD_S = 0.5
 HISTORY_DEPTH = 1000  # 1 s of a 1 kHz topic buffered if the recorder falls behind
+DRAIN_S = 1.0         # room to write a full history's backlog after Ctrl-C
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -50,6 +53,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--chunk-seconds", type=float, default=1.0,
                         help="close a chunk after this many seconds: what a SIGKILL can lose (default 1)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--drain-seconds", type=float, default=DRAIN_S,
+                        help=f"after the stop, keep writing what arrives for at most this long (default {DRAIN_S:g})")
     parser.add_argument("--compression-level", type=int, default=3, help="zstd level 1..22 (default 3)")
     parsed = parser.parse_args(args)
     if parsed.all and parsed.topics:
@@ -61,6 +66,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--chunk-seconds must be > 0")
     if parsed.duration is not None and not parsed.duration > 0:
         parser.error("--duration must be > 0")
+    if not parsed.drain_seconds >= 0:
+        parser.error("--drain-seconds must be >= 0")
     if not 1 <= parsed.compression_level <= 22:
         parser.error("--compression-level must lie in 1..22")
     if parsed.output is None:
@@ -155,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
 
     code = run_node("record", lambda: Recorder(bag, None if args.all else (args.topics or list(DEFAULT_TOPICS)),
                                                args.chunk_seconds),
-                    argv, finished=lambda node: deadline is not None and time.monotonic() >= deadline, on_stop=stop)
+                    argv, finished=lambda node: deadline is not None and time.monotonic() >= deadline, on_stop=stop,
+                    drain_s=args.drain_seconds)
     if code and not bag.message_count:  # could not start: leave no empty file behind
         bag.close()
         bag.path.unlink(missing_ok=True)

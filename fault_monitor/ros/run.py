@@ -3,8 +3,10 @@
 rclpy's own signal handler shuts the context down, but EventsExecutor.spin() does not
 return on it (rclpy 7.1), so a node would ignore Ctrl-C. Here the signals only set a
 flag, the executor spins in short slices and checks it, and the node is destroyed and
-rclpy shut down in order: a clean stop, no traceback. A callback that raises is logged and
-counted, not fatal (fault_monitor/ros/callback_guard.py).
+rclpy shut down in order: a clean stop, no traceback. A node that writes what it
+receives (record) asks for a drain: after the stop, the callbacks already queued are
+still handled. A callback that raises is logged and counted, not fatal
+(fault_monitor/ros/callback_guard.py).
 """
 
 from __future__ import annotations
@@ -12,11 +14,13 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 from fault_monitor.ros.callback_guard import MAX_CONSECUTIVE_FAILURES, CallbackGuard
 
 SLICE_S = 0.1
+DRAIN_QUIET_S = 0.05   # a drain ends after this long with nothing to handle
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -38,11 +42,13 @@ def make_executor(kind: str = "events"):
 def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = None, executor: str = "events",
              finished: Callable[[object], bool] | None = None, on_stop: Callable[[object], None] | None = None,
              exit_status: Callable[[object], int] | None = None,
-             max_consecutive_failures: int = MAX_CONSECUTIVE_FAILURES) -> int:
+             max_consecutive_failures: int = MAX_CONSECUTIVE_FAILURES, drain_s: float = 0.0) -> int:
     """Create the node with `factory` (after rclpy.init) and spin it until a signal or `finished(node)`.
 
     Callbacks run under a CallbackGuard: a failing callback is logged and counted, and only
-    `max_consecutive_failures` in a row stop the node. Returns 0 on a normal stop (or
+    `max_consecutive_failures` in a row stop the node. With `drain_s` > 0 the executor keeps
+    handling callbacks after the stop until DRAIN_QUIET_S passes with none (at most `drain_s`),
+    before `on_stop`: what DDS had delivered at the stop is not lost. Returns 0 on a normal stop (or
     `exit_status(node)`, asked after `on_stop`), 1 when the callbacks kept failing, 2 when the
     factory raises StartupError (its message printed).
     """
@@ -69,6 +75,8 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
         spinner = make_executor(getattr(node, "executor_kind", executor))
         spinner.add_node(node)
         code = spin(spinner, node, guard, lambda: stop.is_set() or (finished is not None and finished(node)))
+        if not code and drain_s > 0:
+            code = drain(spinner, node, guard, drain_s)
     except StartupError as exc:
         print(f"{prog}: refusing to start: {exc}", file=sys.stderr)
         code = 2
@@ -112,6 +120,29 @@ def spin(spinner, node, guard: CallbackGuard, done: Callable[[], bool]) -> int:
     if guard.broken:
         node.get_logger().fatal(f"stopping: {guard.consecutive} callbacks failed in a row "
                                 f"({guard.failures} failures in all)")
+        return 1
+    return 0
+
+
+def drain(spinner, node, guard: CallbackGuard, limit_s: float) -> int:
+    """Handle what is queued until DRAIN_QUIET_S passes with nothing to do, at most `limit_s`.
+
+    The cap matters when a publisher keeps sending: then the bag ends up to `limit_s` after the stop.
+    """
+    import rclpy
+
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline and rclpy.ok() and not guard.broken:
+        started = time.monotonic()
+        try:
+            spinner.spin_once(timeout_sec=DRAIN_QUIET_S)
+        except Exception as exc:  # noqa: BLE001 - as in spin()
+            guard.record(exc)
+        if time.monotonic() - started >= DRAIN_QUIET_S:
+            break
+    guard.summarise(force=True)
+    if guard.broken:
+        node.get_logger().fatal(f"stopping: {guard.consecutive} callbacks failed in a row while draining")
         return 1
     return 0
 
