@@ -44,7 +44,7 @@ import pinocchio as pin
 from scipy.signal import lfilter
 
 from fault_monitor.robot_model import RobotModel
-from fault_monitor.sensor_estimator import EstimatorConfig, SensorFaultEstimator
+from fault_monitor.sensor_estimator import EstimatorConfig, SensorEstimates, SensorFaultEstimator
 
 SAMPLE_PERIOD_S = 1e-3
 DEFAULT_BANDWIDTH = 50.0            # 1/s: the residual filter's bandwidth (8 Hz)
@@ -75,21 +75,12 @@ class ResidualConfig:
 
 
 @dataclass
-class ResidualBlock:
-    """Per-sample outputs (T, J) of `ResidualFilter.process`, plus `valid` (T,): warmed up."""
+class ResidualBlock(SensorEstimates):
+    """Per-sample outputs (T, J) of `ResidualFilter.process`: the sensor estimates, r_m, jump, and `valid` (T,)."""
 
     r_m: np.ndarray
     jump: np.ndarray
-    offset: np.ndarray
-    offset_std: np.ndarray
-    gain: np.ndarray
-    gain_std: np.ndarray
-    offset_single: np.ndarray
-    gain_single: np.ndarray
-    valid: np.ndarray
-
-    def field(self, name: str) -> np.ndarray:
-        return getattr(self, name)
+    valid: np.ndarray        # warmed up
 
 
 class ResidualFilter:
@@ -138,8 +129,7 @@ class ResidualFilter:
         est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :] * valid[:, None])
         self.samples += n
         self._last_y, self._last_yd = y[-1].copy(), yd[-1].copy()
-        return ResidualBlock(r_m, jump, est.offset, est.offset_std, est.gain, est.gain_std, est.offset_single,
-                             est.gain_single, valid)
+        return ResidualBlock(**vars(est), r_m=r_m, jump=jump, valid=valid)
 
     def _low_pass(self, x: np.ndarray, state: str) -> np.ndarray:
         """First-order low-pass along time, continuing from the state attribute `state`."""
