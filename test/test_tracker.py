@@ -6,7 +6,8 @@ import numpy as np
 
 from fault_monitor.labels import get_label
 from fault_monitor.observability import HIDDEN_MODES
-from fault_monitor.pipeline.tracker import MALFUNCTION_HOLD, NEIGHBOUR_HOLD, NEIGHBOUR_HOLD_NS, RECOVERY_NS, Tracker
+from fault_monitor.pipeline.tracker import (JUMP_HOLD, JUMP_MEMORY_NS, MALFUNCTION_HOLD, NEIGHBOUR_HOLD,
+                                            NEIGHBOUR_HOLD_NS, RECOVERY_NS, Tracker)
 from fault_monitor.verdict import JointVerdict, Level, State
 
 MS = 1_000_000
@@ -115,11 +116,14 @@ def test_a_frozen_encoder_that_recovers_is_neither_claimed_nor_latched_as_an_off
     assert d.label is get_label("F2") and d.latched and d.held_by is None
 
 
-def feed_arm(tracker, codes_per_joint, start):
-    """One hop per row of codes, every joint classified in order; returns the last hop's decisions."""
+def feed_arm(tracker, codes_per_joint, start, jumps=None):
+    """One hop per row of codes, every joint classified in order; returns the last hop's decisions.
+
+    `jumps`: per joint the position jump of the first row's hop (default none)."""
     decisions = []
     for i, codes in enumerate(codes_per_joint):
-        decisions = [tracker.classified(j, p_of(c), VISIBLE, True, 0.0, (start + i) * 50 * MS)
+        jump = jumps if i == 0 and jumps is not None else [0.0] * len(codes)
+        decisions = [tracker.classified(j, p_of(c), VISIBLE, True, jump[j], (start + i) * 50 * MS)
                      for j, c in enumerate(codes)]
     return decisions
 
@@ -203,6 +207,50 @@ def test_a_neighbour_label_that_lapsed_before_the_claim_began_holds_nothing():
     assert d[0].label is get_label("F10")
     d = feed_arm(t, [("F10", "F2")] * 3, start=9)                            # a later claim is joint 1's own
     assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_a_claim_begun_with_the_faulty_joints_own_but_without_its_jump_is_held():
+    """bench_monitor: wrist1 gain 0.806, its reading stepped by -6.8 deg at the onset; upperArm's windows
+    said F1 at the same hop as wrist1's (no timing tells them apart) and upperArm was labelled for 650 ms."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    d = feed_arm(t, [("F10", "F10")], start=3, jumps=[-math.radians(6.8), 0.0])   # joint 0's onset step
+    d = feed_arm(t, [("F1", "F1")] * 3, start=4)                                  # both agree from one hop
+    assert d[0].label is get_label("F1") and d[0].held_by is None
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == JUMP_HOLD
+    d = feed_arm(t, [("F1", "F1")] * 10 + [("F1", "F10")] * 3, start=7)           # 650 ms, then healthy
+    assert d[1].label is get_label("F10")
+    steps = NEIGHBOUR_HOLD_NS // (50 * MS)
+    d = feed_arm(t, [("F1", "F1")] * (steps + 1), start=20)                       # a claim that persists
+    assert d[1].label is get_label("F1") and d[1].held_by is None
+
+
+def test_a_claim_after_the_faulty_joints_label_lapsed_is_held_by_its_jump():
+    """bench_monitor: foreArm offset 2.8 deg (its step at the onset), labelled, lapsed; upperArm's windows
+    said F2 2.9 s after the onset for 550 ms: the label-based hold had nothing left to hold it with."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F2", "F10")] * 20, start=3, jumps=[math.radians(2.8), 0.0])
+    feed_arm(t, [("F10", "F10")] * 35, start=23)                  # the label lapses for 1.75 s
+    d = feed_arm(t, [("F10", "F2")] * 11, start=58)
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == JUMP_HOLD
+
+
+def test_a_joint_whose_own_reading_jumped_is_not_held_by_anothers_jump():
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F2", "F10")] * 3, start=3, jumps=[JUMP, 0.0])
+    d = feed_arm(t, [("F10", "F10")] * 10, start=6)
+    d = feed_arm(t, [("F10", "F2")] * 3, start=16, jumps=[0.0, -JUMP])   # a second offset, with its own step
+    assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_a_jump_older_than_the_memory_holds_nothing():
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")], start=0, jumps=[JUMP, 0.0])
+    start = JUMP_MEMORY_NS // (50 * MS)
+    d = feed_arm(t, [("F10", "F1")] * 3, start=start)
+    assert d[1].label is get_label("F1") and d[1].held_by is None
 
 
 def test_an_actuator_fault_beside_a_sensor_fault_is_not_held():

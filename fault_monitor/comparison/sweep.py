@@ -21,12 +21,13 @@ of 1500 ms and N1 + debounce x hop (scoring.py's definition of latency, not an a
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
 from fault_monitor.comparison.runs import Run
 from fault_monitor.comparison.scores import observable_mask, prediction_figures
-from fault_monitor.comparison.store import WindowStore
+from fault_monitor.comparison.store import WindowStore, digest
 from fault_monitor.dataset import Dataset, EpisodeRecord
 from fault_monitor.labels import CODES, FAULTS, HEALTHY
 from fault_monitor.model_io import LoadedModel, load_model, save_model
@@ -143,12 +144,21 @@ def replay(run: Run, store: WindowStore, episodes: list[EpisodeRecord], config: 
                          "confidence_threshold": config.confidence_threshold}}
 
 
+def pipeline_code() -> str:
+    """Digest of the pipeline package's sources: a cached replay is stale once the tracker or any stage changes."""
+    import fault_monitor.pipeline as package
+
+    sources = sorted(Path(package.__file__).parent.glob("*.py"))
+    return digest({path.name: path.read_text() for path in sources})
+
+
 def sweep_row(run: Run, store: WindowStore, episodes: list[EpisodeRecord], config: PipelineConfig) -> dict:
     """One N1's figures: offline windows (raw and at the operating point) and the cached online replay."""
     import json
 
     key = {"episodes": [r.episode_id for r in episodes], "hop": config.hop, "debounce": config.debounce,
-           "confidence_threshold": config.confidence_threshold, "model": run.result.get("key")}
+           "confidence_threshold": config.confidence_threshold, "model": run.result.get("key"),
+           "pipeline_code": pipeline_code()}
     cache = run.directory / "replay.json"
     cached = json.loads(cache.read_text()) if cache.is_file() else None
     if cached is None or cached.get("key") != key:

@@ -35,14 +35,22 @@ fault while
     the same fault: its windows began when the first label's did. A neighbour's label that
     lapsed before the claim began holds nothing (bench_monitor: holding claims for 1.5 s
     after a lapse held back the faulty joint itself, after a healthy neighbour's claim).
-    Faults whose windows begin to agree at the same hop are not held.
+    Faults whose windows begin to agree at the same hop are not held;
+  - the new fault is a sensor gain or offset alone, its windows have not yet agreed for
+    NEIGHBOUR_HOLD_NS, another joint's reading jumped (a position step no velocity explains)
+    less than JUMP_MEMORY_NS before they began, and this joint's has not jumped since: a
+    sensor gain or offset begins with a step in its own joint's reading (bench_monitor: on
+    the faulty joint in every such onset, on no other joint), while the coupling moves the
+    neighbours smoothly. This one tells apart what timing cannot: a neighbour whose windows
+    begin at the same hop as the faulty joint's, or whose claim comes after its label lapsed.
 A change to healthy is never held. The windows' agreement still counts, so a fault that
 persists is labelled at the first hop the hold allows; a transient has broken its run by
 then. A held joint's verdict names the joint and the reason (`held_by`, `held_because`).
 The cost: a real second fault is reported up to RECOVERY_NS late when it starts during or
 just after a sensor malfunction; a later sensor-only fault beside a labelled sensor fault is
 reported NEIGHBOUR_HOLD_NS late, and not at all if its evidence is shorter (an offset seen
-only at its onset).
+only at its onset); so is a sensor fault whose onset step is below the jump threshold (a
+gain at a joint angle near 0) within JUMP_MEMORY_NS of another joint's sensor onset.
 """
 
 from __future__ import annotations
@@ -62,8 +70,12 @@ RECOVERY_NS = 3_000_000_000
 # A sensor-only claim beside a labelled sensor fault must hold this long (bench_monitor: the shared
 # estimates on neighbours lasted 300-950 ms after debounce, 1.1 s counted from their first window).
 NEIGHBOUR_HOLD_NS = 1_500_000_000
+# A neighbour's claim came up to 2.9 s after the faulty joint's onset step (bench_monitor: a foreArm F2
+# whose label lapsed, upperArm claiming it after the lapse).
+JUMP_MEMORY_NS = 5_000_000_000
 MALFUNCTION_HOLD = "had a sensor malfunction"
 NEIGHBOUR_HOLD = "has a sensor fault that can explain it"
+JUMP_HOLD = "had a sensor onset (a position jump) that can explain it"
 
 
 @dataclass
@@ -77,6 +89,7 @@ class JointTrack:
     latched: FaultLabel | None = None
     latched_jump: float = 0.0              # the onset jump that the latch belongs to (rad)
     last_jump: float = 0.0                 # the latest significant jump (rad)
+    jump_ns: int | None = None             # ... and the hop it came in
     malfunction_ns: int | None = None      # the latest hop whose label was a sensor malfunction
     evidence_since_ns: int = 0             # first window of the run that made the current label
     sensor_fault: tuple[int, int] | None = None   # (evidence since, latest hop) of a sensor gain or offset label
@@ -117,7 +130,7 @@ class Tracker:
         k = int(np.argmax(probabilities))
         raw, confidence = LABELS[k], float(probabilities[k])
         track.hidden = hidden
-        self._watch_jump(track, jump)
+        self._watch_jump(track, jump, stamp_ns)
         confident = confidence >= self.confidence_threshold
         said = raw
         if track.latched is not None and confident:
@@ -158,6 +171,11 @@ class Tracker:
             for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
                 if k != j and t.sensor_fault is not None and t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1]:
                     return k, NEIGHBOUR_HOLD
+            own = self.tracks[j].jump_ns
+            for k, t in enumerate(self.tracks):   # another joint's reading stepped, this one's did not since
+                if k != j and t.jump_ns is not None and 0 <= run_since_ns - t.jump_ns < JUMP_MEMORY_NS \
+                        and (own is None or own < t.jump_ns):
+                    return k, JUMP_HOLD
         return None, ""
 
     @staticmethod
@@ -178,9 +196,10 @@ class Tracker:
         track.run = 0
         return Decision(state, track.current, None, 0.0, (), track.latched is not None, track.since_ns)
 
-    def _watch_jump(self, track: JointTrack, jump: float) -> None:
+    def _watch_jump(self, track: JointTrack, jump: float, stamp_ns: int) -> None:
         if not jump:
             return
+        track.jump_ns = stamp_ns
         if track.latched is not None and track.latched_jump and np.sign(jump) == -np.sign(track.latched_jump) \
                 and 0.5 <= abs(jump) / abs(track.latched_jump) <= 2.0:
             track.latched = None   # the offset went away
