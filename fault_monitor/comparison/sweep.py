@@ -1,6 +1,7 @@
 """The window length N1 against the detection delay it implies, MEASURED online.
 
-For each N1 the DCNN on the shipped input (e) is trained on the generalization protocol with
+For each N1 the DCNN on the shipped input (e), or on another residual input variant (d: the
+target joint's channels alone), is trained on the generalization protocol with
 the shipped recipe (runs.train_run: shared with the comparison at N1 = DEFAULT_WINDOW),
 written as a model file with the operating point `train` would choose
 (model_metadata.choose_operating_point), and every TEST episode is replayed through
@@ -27,6 +28,7 @@ import numpy as np
 
 from fault_monitor.comparison.runs import Run
 from fault_monitor.comparison.scores import observable_mask, prediction_figures
+from fault_monitor.comparison.settings import INPUTS, NEW_INPUT
 from fault_monitor.comparison.store import WindowStore, digest
 from fault_monitor.dataset import Dataset, EpisodeRecord
 from fault_monitor.labels import CODES, FAULTS, HEALTHY
@@ -196,8 +198,14 @@ def sweep_row(run: Run, store: WindowStore, episodes: list[EpisodeRecord], confi
                   for c, v in r["by_label"].items()}
 
 
-def stage_sweep(settings, store: WindowStore, windows: list[int], max_episodes: int | None, seed: int = 0) -> None:
-    """Train (or reuse) the DCNN (e) at every N1, replay the test episodes, write results/window_sweep.*."""
+def sweep_name(variant: str) -> str:
+    """The results' file stem: window_sweep for the shipped input (e), window_sweep_<variant> otherwise."""
+    return "window_sweep" if variant == NEW_INPUT else f"window_sweep_{variant}"
+
+
+def stage_sweep(settings, store: WindowStore, windows: list[int], max_episodes: int | None, seed: int = 0,
+                variant: str = NEW_INPUT) -> None:
+    """Train (or reuse) the DCNN on `variant` at every N1, replay the test episodes, write results/<sweep_name>.*."""
     from fault_monitor.comparison.plots import plot_sweep
     from fault_monitor.comparison.runs import train_run
     from fault_monitor.comparison.settings import load_average
@@ -212,20 +220,21 @@ def stage_sweep(settings, store: WindowStore, windows: list[int], max_episodes: 
     rows, runs = [], []
     for n1 in sorted(windows):
         print(f"== N1 = {n1}", flush=True)
-        run = train_run(settings, store, PROTOCOL, "DCNN", variant="e", window=n1, seed=seed)
+        run = train_run(settings, store, PROTOCOL, "DCNN", variant=variant, window=n1, seed=seed)
         rows.append(sweep_row(run, store, episodes, config) if run.ok else {"N1": n1, "status": run.result["status"]})
         runs.append(run)
-    write_csv(settings.results / "window_sweep.csv", rows)
-    write_sweep_report(settings, rows, runs, config, len(episodes), time.perf_counter() - started, load)
-    plot_sweep(rows, settings.results / "window_sweep.png")
+    name = sweep_name(variant)
+    write_csv(settings.results / f"{name}.csv", rows)
+    write_sweep_report(settings, rows, runs, config, len(episodes), time.perf_counter() - started, load, variant)
+    plot_sweep(rows, settings.results / f"{name}.png")
 
 
 def write_sweep_report(settings, rows: list[dict], runs: list[Run], config: PipelineConfig, episodes: int,
-                       seconds: float, load: str) -> None:
+                       seconds: float, load: str, variant: str = NEW_INPUT) -> None:
     from fault_monitor.comparison.tables import header, number, pct, recall_table, recipe_text, write_markdown
 
     ok = [r for r in rows if r.get("status") == "ok"]
-    notes = [f"DCNN, input (e) residual + context (shipped), generalization dataset (split by episode), training "
+    notes = [f"DCNN, input {INPUTS[variant].text}, generalization dataset (split by episode), training "
              f"seed {runs[0].result['seed'] if runs else '–'}, hop 64, recipe {recipe_text(runs[0]) if runs else '–'}, "
              f"train's command dropout and calibrations. Online: {episodes} test episodes replayed through "
              f"MonitorPipeline by pipeline.feed.feed_arrays (hop {config.hop}, debounce {config.debounce}, confidence "
@@ -261,4 +270,4 @@ def write_sweep_report(settings, rows: list[dict], runs: list[Run], config: Pipe
     lines += ["", "Window recall % per class (offline, test split, against the truth):", ""]
     lines += recall_table(good, "N1") + ["", "Window recall % per class, observable windows:", ""]
     lines += recall_table(good, "N1", observable=True)
-    write_markdown(settings.results / "window_sweep.md", lines)
+    write_markdown(settings.results / f"{sweep_name(variant)}.md", lines)
