@@ -37,7 +37,7 @@ Dataset windows, training, the monitor and replay all call it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pinocchio as pin
@@ -129,7 +129,8 @@ class ResidualFilter:
         est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :] * valid[:, None])
         self.samples += n
         self._last_y, self._last_yd = y[-1].copy(), yd[-1].copy()
-        return ResidualBlock(**vars(est), r_m=r_m, jump=jump, valid=valid)
+        return ResidualBlock(**{f.name: getattr(est, f.name) for f in fields(SensorEstimates)}, r_m=r_m, jump=jump,
+                             valid=valid)
 
     def _low_pass(self, x: np.ndarray, state: str) -> np.ndarray:
         """First-order low-pass along time, continuing from the state attribute `state`."""

@@ -142,18 +142,19 @@ def test_a_stage_asked_for_no_protocol_keeps_the_cached_ones_in_its_report(setti
         "result.json").stat().st_mtime_ns == written  # nothing retrained
 
 
-def test_the_sweep_files_each_input_apart_and_keys_its_replays_by_the_pipelines_code(tmp_path, monkeypatch):
+def test_the_sweep_files_each_input_apart_and_keys_its_replays_by_the_packages_code(tmp_path, monkeypatch):
     """A cached replay made before a tracker change was once reused after it: the key now covers the code."""
-    import fault_monitor.pipeline as pipeline_package
-    from fault_monitor.comparison.sweep import pipeline_code, sweep_name
+    import shutil
+
+    import fault_monitor as package
+    from fault_monitor.comparison.sweep import package_code, sweep_name
 
     assert sweep_name("e") == "window_sweep" and sweep_name("d") == "window_sweep_d"
-    before = pipeline_code()
-    copy = tmp_path / "pipeline"
-    copy.mkdir()
-    for source in Path(pipeline_package.__file__).parent.glob("*.py"):
-        (copy / source.name).write_text(source.read_text())
-    monkeypatch.setattr(pipeline_package, "__file__", str(copy / "__init__.py"))
-    assert pipeline_code() == before                       # the same sources: the same key
-    (copy / "tracker.py").write_text((copy / "tracker.py").read_text() + "\n# changed\n")
-    assert pipeline_code() != before
+    before = package_code()
+    copy = tmp_path / "fault_monitor"
+    shutil.copytree(Path(package.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(package, "__file__", str(copy / "__init__.py"))
+    assert package_code() == before                        # the same sources: the same key
+    tracker = copy / "pipeline" / "tracker.py"
+    tracker.write_text(tracker.read_text() + "\n# changed\n")
+    assert package_code() != before

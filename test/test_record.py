@@ -189,8 +189,9 @@ def test_help_needs_no_ros_graph():
     (["joint_states"], "topic names must be absolute"),
     (["--all", "/joint_states"], "give topics or --all"),
     (["--chunk-seconds", "0"], "--chunk-seconds must be > 0"),
-    (["--drain-seconds", "-1"], "--drain-seconds must be >= 0"),
-    (["--drain-seconds", "nan"], "--drain-seconds must be >= 0"),
+    (["--drain-seconds", "-1"], "--drain-seconds must be finite and >= 0"),
+    (["--drain-seconds", "nan"], "--drain-seconds must be finite and >= 0"),
+    (["--drain-seconds", "inf"], "--drain-seconds must be finite and >= 0"),
     (["-o", "/nonexistent_dir/x.mcap"], "record: /nonexistent_dir/x.mcap: cannot create the bag"),
     (["-o", "{tmp}/x.mcap", "--ros-args", "-p"], "record: cannot start ROS: failed to initialize rcl"),
 ])

@@ -84,3 +84,23 @@ def test_a_node_whose_callbacks_all_fail_stops_with_status_1(tmp_path, ros_env):
     assert result.returncode == 1, result.stderr[-3000:]
     assert "stopping: 20 callbacks failed in a row" in result.stderr
     assert result.stderr.count("Traceback") == 1
+
+
+def test_a_drain_ends_on_a_slice_without_callbacks_not_on_a_slow_one():
+    """A drain once ended when one spin_once took its whole timeout, which a slow callback or a stalled
+    process also does: it now ends only when a slice ran no callback (the guard counts them), or at its cap."""
+    import logging
+
+    from fault_monitor.ros.callback_guard import CallbackGuard
+    from fault_monitor.ros.run import Quiet
+
+    guard = CallbackGuard(logging.getLogger("test_drain"))
+    callback = guard.wrap(lambda: None)
+    quiet = Quiet(guard, limit_s=60.0)
+    assert not quiet()            # before the first slice
+    callback()
+    assert not quiet()            # that slice ran a callback, however long it took
+    assert quiet()                # this one ran none: the topics are quiet
+    capped = Quiet(guard, limit_s=0.0)
+    callback()
+    assert capped()               # past the cap, even while callbacks still come

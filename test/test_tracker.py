@@ -34,8 +34,12 @@ ONSET = hidden("sensor_offset_after_onset")                        # the onset i
 
 
 def feed(tracker, codes, h, jump=0.0, commands=True, start=0):
-    return [tracker.classified(0, p_of(c), h, commands, jump if i == 0 else 0.0, (start + i) * 50 * MS)
-            for i, c in enumerate(codes)]
+    decisions = []
+    for i, c in enumerate(codes):
+        stamp = (start + i) * 50 * MS
+        tracker.note_jumps([jump if i == 0 else 0.0], stamp)
+        decisions.append(tracker.classified(0, p_of(c), h, commands, stamp))
+    return decisions
 
 
 def test_debounce_needs_k_agreeing_confident_windows():
@@ -44,7 +48,7 @@ def test_debounce_needs_k_agreeing_confident_windows():
     assert d[-1].label is None and d[-1].state is State.CLASSIFIED
     d = feed(t, ["F6"], VISIBLE, start=2)
     assert d[0].label is get_label("F6") and d[0].since_ns == 100 * MS
-    weak = t.classified(0, p_of("F1", 0.3), VISIBLE, True, 0.0, 150 * MS)
+    weak = t.classified(0, p_of("F1", 0.3), VISIBLE, True, 150 * MS)
     assert weak.state is State.LOW_CONFIDENCE and weak.label is get_label("F6") and weak.raw is get_label("F1")
 
 
@@ -122,9 +126,9 @@ def feed_arm(tracker, codes_per_joint, start, jumps=None):
     `jumps`: per joint the position jump of the first row's hop (default none)."""
     decisions = []
     for i, codes in enumerate(codes_per_joint):
-        jump = jumps if i == 0 and jumps is not None else [0.0] * len(codes)
-        decisions = [tracker.classified(j, p_of(c), VISIBLE, True, jump[j], (start + i) * 50 * MS)
-                     for j, c in enumerate(codes)]
+        stamp = (start + i) * 50 * MS
+        tracker.note_jumps(jumps if i == 0 and jumps is not None else [0.0] * len(codes), stamp)
+        decisions = [tracker.classified(j, p_of(c), VISIBLE, True, stamp) for j, c in enumerate(codes)]
     return decisions
 
 
@@ -243,6 +247,28 @@ def test_a_joint_whose_own_reading_jumped_is_not_held_by_anothers_jump():
     d = feed_arm(t, [("F10", "F10")] * 10, start=6)
     d = feed_arm(t, [("F10", "F2")] * 3, start=16, jumps=[0.0, -JUMP])   # a second offset, with its own step
     assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_the_joints_order_in_a_hop_does_not_decide_the_jump_hold():
+    """With debounce 1 a claim is decided in the hop it begins: joint 1's jump of that hop was once
+    noted only after joint 0's claim had been decided (the hold then depended on which joint stepped)."""
+    for stepping in (0, 1):
+        t = Tracker(2, debounce=1, confidence_threshold=0.6)
+        feed_arm(t, [("F10", "F10")] * 3, start=0)
+        jumps = [JUMP if j == stepping else 0.0 for j in range(2)]
+        d = feed_arm(t, [("F2", "F2")], start=3, jumps=jumps)
+        assert d[stepping].label is get_label("F2") and d[stepping].held_by is None
+        assert d[1 - stepping].label is get_label("F10") and d[1 - stepping].held_by == stepping
+
+
+def test_a_later_jump_of_the_faulty_joint_keeps_its_earlier_one_in_mind():
+    """Only the latest jump was kept: a second step on the faulty joint (after the claim began) dropped the hold."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F10", "F10")], start=3, jumps=[JUMP, 0.0])         # joint 0's onset step, its label unchanged
+    feed_arm(t, [("F10", "F2")], start=4)                             # joint 1's claim begins
+    d = feed_arm(t, [("F10", "F2")] * 3, start=5, jumps=[-JUMP / 4, 0.0])   # joint 0 steps again
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == JUMP_HOLD
 
 
 def test_a_jump_older_than_the_memory_holds_nothing():

@@ -146,12 +146,16 @@ def replay(run: Run, store: WindowStore, episodes: list[EpisodeRecord], config: 
                          "confidence_threshold": config.confidence_threshold}}
 
 
-def pipeline_code() -> str:
-    """Digest of the pipeline package's sources: a cached replay is stale once the tracker or any stage changes."""
-    import fault_monitor.pipeline as package
+def package_code() -> str:
+    """Return a digest of every fault_monitor source: a cached replay is stale once any of them changes.
 
-    sources = sorted(Path(package.__file__).parent.glob("*.py"))
-    return digest({path.name: path.read_text() for path in sources})
+    The replay runs the pipeline, the residual front end, the observability rules, the model
+    loader and the scorer, all of fault_monitor; a change anywhere replays again (minutes per N1).
+    """
+    import fault_monitor as package
+
+    root = Path(package.__file__).parent
+    return digest({str(path.relative_to(root)): path.read_text() for path in sorted(root.rglob("*.py"))})
 
 
 def sweep_row(run: Run, store: WindowStore, episodes: list[EpisodeRecord], config: PipelineConfig) -> dict:
@@ -160,7 +164,7 @@ def sweep_row(run: Run, store: WindowStore, episodes: list[EpisodeRecord], confi
 
     key = {"episodes": [r.episode_id for r in episodes], "hop": config.hop, "debounce": config.debounce,
            "confidence_threshold": config.confidence_threshold, "model": run.result.get("key"),
-           "pipeline_code": pipeline_code()}
+           "package_code": package_code()}
     cache = run.directory / "replay.json"
     cached = json.loads(cache.read_text()) if cache.is_file() else None
     if cached is None or cached.get("key") != key:
@@ -199,7 +203,7 @@ def sweep_row(run: Run, store: WindowStore, episodes: list[EpisodeRecord], confi
 
 
 def sweep_name(variant: str) -> str:
-    """The results' file stem: window_sweep for the shipped input (e), window_sweep_<variant> otherwise."""
+    """Return the results' file stem: window_sweep for the shipped input (e), window_sweep_<variant> otherwise."""
     return "window_sweep" if variant == NEW_INPUT else f"window_sweep_{variant}"
 
 
@@ -247,7 +251,10 @@ def write_sweep_report(settings, rows: list[dict], runs: list[Run], config: Pipe
              "on a healthy joint while another joint is faulty; 'wrong fault': on the faulty joint, another fault. "
              "Window figures: the offline test split (hop 64, all joints, raw softmax; 'at op.': with the "
              "operating point)."]
-    lines = header("Window length N1 against detection delay (measured)", settings, load, seconds, notes)
+    title = "Window length N1 against detection delay (measured)"
+    if variant != NEW_INPUT:
+        title += f", input {INPUTS[variant].text}"
+    lines = header(title, settings, load, seconds, notes)
     lines += ["| N1 | window balanced % | observable balanced % | at op.: balanced / observable % | detection rate "
               "%, observable onsets (all) | median delay ms | p95 delay ms | false alarms per healthy joint-hour "
               "(count) | bystander false alarms (per joint-hour) | wrong-fault changes | hop accuracy % | train s |",

@@ -204,14 +204,14 @@ class MonitorPipeline:
     def _decide(self, hop: HopWindows) -> list[Decision]:
         decisions = []
         no_reference = self.spec.kind != "residual" and not self._commands_follow()
+        stamp = hop.boundary * SAMPLE_PERIOD_NS
+        self.tracker.note_jumps([self._newest_jump(j, hop.boundary) for j in range(len(self.joints))], stamp)
         for j, p in enumerate(hop.probabilities):
             if p is None:
                 state = State.NO_REFERENCE if no_reference else State.INSUFFICIENT_DATA
                 decisions.append(self.tracker.not_classified(j, state))
             else:
-                jump = self._newest_jump(j, hop.boundary)
-                decisions.append(self.tracker.classified(j, p, hop.hidden[j], hop.commands, jump,
-                                                         hop.boundary * SAMPLE_PERIOD_NS))
+                decisions.append(self.tracker.classified(j, p, hop.hidden[j], hop.commands, stamp))
         return decisions
 
     def _newest_jump(self, j: int, boundary: int) -> float:

@@ -37,12 +37,14 @@ fault while
     after a lapse held back the faulty joint itself, after a healthy neighbour's claim).
     Faults whose windows begin to agree at the same hop are not held;
   - the new fault is a sensor gain or offset alone, its windows have not yet agreed for
-    NEIGHBOUR_HOLD_NS, another joint's reading jumped (a position step no velocity explains)
-    less than JUMP_MEMORY_NS before they began, and this joint's has not jumped since: a
-    sensor gain or offset begins with a step in its own joint's reading (bench_monitor: on
-    the faulty joint in every such onset, on no other joint), while the coupling moves the
-    neighbours smoothly. This one tells apart what timing cannot: a neighbour whose windows
-    begin at the same hop as the faulty joint's, or whose claim comes after its label lapsed.
+    NEIGHBOUR_HOLD_NS, another joint's reading jumped (a position step no velocity explains:
+    any, a frozen encoder's recovery included) less than JUMP_MEMORY_NS before they began,
+    and this joint's has not jumped since: a sensor gain or offset begins with a step in its
+    own joint's reading (bench_monitor: on the faulty joint in every such onset, on no other
+    joint), while the coupling moves the neighbours smoothly. This one tells apart what
+    timing cannot: a neighbour whose windows begin at the same hop as the faulty joint's, or
+    whose claim comes after its label lapsed. Every joint's jumps of a hop are noted
+    (`note_jumps`) before any joint's label is decided, so the joints' order does not matter.
 A change to healthy is never held. The windows' agreement still counts, so a fault that
 persists is labelled at the first hop the hold allows; a transient has broken its run by
 then. A held joint's verdict names the joint and the reason (`held_by`, `held_because`).
@@ -50,7 +52,7 @@ The cost: a real second fault is reported up to RECOVERY_NS late when it starts 
 just after a sensor malfunction; a later sensor-only fault beside a labelled sensor fault is
 reported NEIGHBOUR_HOLD_NS late, and not at all if its evidence is shorter (an offset seen
 only at its onset); so is a sensor fault whose onset step is below the jump threshold (a
-gain at a joint angle near 0) within JUMP_MEMORY_NS of another joint's sensor onset.
+gain at a joint angle near 0) within JUMP_MEMORY_NS of a position jump on another joint.
 """
 
 from __future__ import annotations
@@ -89,7 +91,7 @@ class JointTrack:
     latched: FaultLabel | None = None
     latched_jump: float = 0.0              # the onset jump that the latch belongs to (rad)
     last_jump: float = 0.0                 # the latest significant jump (rad)
-    jump_ns: int | None = None             # ... and the hop it came in
+    jumps_ns: tuple[int, ...] = ()         # hops with a significant jump, the last JUMP_MEMORY_NS
     malfunction_ns: int | None = None      # the latest hop whose label was a sensor malfunction
     evidence_since_ns: int = 0             # first window of the run that made the current label
     sensor_fault: tuple[int, int] | None = None   # (evidence since, latest hop) of a sensor gain or offset label
@@ -106,7 +108,7 @@ class Decision:
     since_ns: int
     probabilities: tuple[float, ...] = ()
     held_by: int | None = None     # the joint whose fault holds this joint's new fault back
-    held_because: str = ""         # MALFUNCTION_HOLD or NEIGHBOUR_HOLD
+    held_because: str = ""         # MALFUNCTION_HOLD, NEIGHBOUR_HOLD or JUMP_HOLD
 
 
 class Tracker:
@@ -124,13 +126,17 @@ class Tracker:
             t.latched = None
         return cleared
 
-    def classified(self, j: int, probabilities: np.ndarray, hidden: np.ndarray, commands: bool, jump: float,
+    def note_jumps(self, jumps, stamp_ns: int) -> None:
+        """Note every joint's position jump of this hop (rad, 0: none), before any joint's `classified`."""
+        for track, jump in zip(self.tracks, jumps):
+            self._watch_jump(track, float(jump), stamp_ns)
+
+    def classified(self, j: int, probabilities: np.ndarray, hidden: np.ndarray, commands: bool,
                    stamp_ns: int) -> Decision:
         track = self.tracks[j]
         k = int(np.argmax(probabilities))
         raw, confidence = LABELS[k], float(probabilities[k])
         track.hidden = hidden
-        self._watch_jump(track, jump, stamp_ns)
         confident = confidence >= self.confidence_threshold
         said = raw
         if track.latched is not None and confident:
@@ -171,10 +177,11 @@ class Tracker:
             for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
                 if k != j and t.sensor_fault is not None and t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1]:
                     return k, NEIGHBOUR_HOLD
-            own = self.tracks[j].jump_ns
+            own_jumps = self.tracks[j].jumps_ns
+            own_latest = own_jumps[-1] if own_jumps else None
             for k, t in enumerate(self.tracks):   # another joint's reading stepped, this one's did not since
-                if k != j and t.jump_ns is not None and 0 <= run_since_ns - t.jump_ns < JUMP_MEMORY_NS \
-                        and (own is None or own < t.jump_ns):
+                if k != j and any(0 <= run_since_ns - at < JUMP_MEMORY_NS and (own_latest is None or own_latest < at)
+                                  for at in t.jumps_ns):
                     return k, JUMP_HOLD
         return None, ""
 
@@ -196,10 +203,11 @@ class Tracker:
         track.run = 0
         return Decision(state, track.current, None, 0.0, (), track.latched is not None, track.since_ns)
 
-    def _watch_jump(self, track: JointTrack, jump: float, stamp_ns: int) -> None:
+    @staticmethod
+    def _watch_jump(track: JointTrack, jump: float, stamp_ns: int) -> None:
         if not jump:
             return
-        track.jump_ns = stamp_ns
+        track.jumps_ns = tuple(at for at in track.jumps_ns if stamp_ns - at < JUMP_MEMORY_NS) + (stamp_ns,)
         if track.latched is not None and track.latched_jump and np.sign(jump) == -np.sign(track.latched_jump) \
                 and 0.5 <= abs(jump) / abs(track.latched_jump) <= 2.0:
             track.latched = None   # the offset went away

@@ -14,7 +14,8 @@ exception never reaches the executor:
   `broken` becomes true and run_node stops it with exit status 1, so a supervisor (launch
   respawn, systemd) can restart it. Failures with successes in between never stop a node.
 run_node leaves the guard on the node as `node.callback_guard` (`failures`, `by_kind`), for
-a node's own diagnostics to report.
+a node's own diagnostics to report; `calls` counts the callbacks run (run_node's drain ends
+on a slice without any).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class CallbackGuard:
         self.logger = logger
         self.max_consecutive = max_consecutive
         self.clock = clock
+        self.calls = 0
         self.failures = 0
         self.consecutive = 0
         self.by_kind: Counter[str] = Counter()
@@ -89,6 +91,7 @@ class CallbackGuard:
             return callback
 
         def call(*args):
+            self.calls += 1
             try:
                 result = callback(*args)
             except Exception as exc:  # noqa: BLE001 - the point: no exception reaches the executor

@@ -10,9 +10,10 @@ one appears. The subscription adapts to the publishers' offers as rosbag2 does (
 only if every publisher is, transient local only if every publisher is) and the offers
 are stored with the channel, so `ros2 bag play` offers them again. Log time is the
 receive time on the node's clock.
-Ctrl-C (SIGINT) or SIGTERM: the messages already received are written (the recorder keeps
-reading until its topics are quiet for 50 ms, at most --drain-seconds), then the bag is
-closed and complete. SIGKILL: the file stays
+Ctrl-C (SIGINT), SIGTERM or the end of --duration: the messages already received are
+written (the recorder keeps reading until 50 ms pass without a message, at most
+--drain-seconds: with a publisher still sending, the bag ends up to that long after the
+stop), then the bag is closed and complete. SIGKILL: the file stays
 readable up to its last chunk; chunks close every --chunk-seconds (default 1 s), also
 when messages stop coming.
 """
@@ -20,6 +21,7 @@ when messages stop coming.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -66,8 +68,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--chunk-seconds must be > 0")
     if parsed.duration is not None and not parsed.duration > 0:
         parser.error("--duration must be > 0")
-    if not parsed.drain_seconds >= 0:
-        parser.error("--drain-seconds must be >= 0")
+    if not (math.isfinite(parsed.drain_seconds) and parsed.drain_seconds >= 0):
+        parser.error("--drain-seconds must be finite and >= 0")
     if not 1 <= parsed.compression_level <= 22:
         parser.error("--compression-level must lie in 1..22")
     if parsed.output is None:

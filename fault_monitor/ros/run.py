@@ -20,7 +20,7 @@ from collections.abc import Callable
 from fault_monitor.ros.callback_guard import MAX_CONSECUTIVE_FAILURES, CallbackGuard
 
 SLICE_S = 0.1
-DRAIN_QUIET_S = 0.05   # a drain ends after this long with nothing to handle
+DRAIN_QUIET_S = 0.05   # a drain ends after a slice this long that ran no callback
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -47,8 +47,9 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
 
     Callbacks run under a CallbackGuard: a failing callback is logged and counted, and only
     `max_consecutive_failures` in a row stop the node. With `drain_s` > 0 the executor keeps
-    handling callbacks after the stop until DRAIN_QUIET_S passes with none (at most `drain_s`),
-    before `on_stop`: what DDS had delivered at the stop is not lost. Returns 0 on a normal stop (or
+    handling callbacks after the stop (a signal or `finished`) until DRAIN_QUIET_S passes with
+    none, at most `drain_s`, before `on_stop`: what DDS had delivered at the stop is handled,
+    and with a publisher still sending, what comes in up to `drain_s` after it too. Returns 0 on a normal stop (or
     `exit_status(node)`, asked after `on_stop`), 1 when the callbacks kept failing, 2 when the
     factory raises StartupError (its message printed).
     """
@@ -76,7 +77,7 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
         spinner.add_node(node)
         code = spin(spinner, node, guard, lambda: stop.is_set() or (finished is not None and finished(node)))
         if not code and drain_s > 0:
-            code = drain(spinner, node, guard, drain_s)
+            code = spin(spinner, node, guard, Quiet(guard, drain_s), slice_s=DRAIN_QUIET_S)
     except StartupError as exc:
         print(f"{prog}: refusing to start: {exc}", file=sys.stderr)
         code = 2
@@ -102,7 +103,7 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
     return code
 
 
-def spin(spinner, node, guard: CallbackGuard, done: Callable[[], bool]) -> int:
+def spin(spinner, node, guard: CallbackGuard, done: Callable[[], bool], slice_s: float = SLICE_S) -> int:
     """Spin in slices until `done()` or rclpy's shutdown; 1 if the callbacks kept failing, else 0."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -110,7 +111,7 @@ def spin(spinner, node, guard: CallbackGuard, done: Callable[[], bool]) -> int:
     try:
         while not done() and rclpy.ok() and not guard.broken:
             try:
-                spinner.spin_once(timeout_sec=SLICE_S)
+                spinner.spin_once(timeout_sec=slice_s)
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception as exc:  # noqa: BLE001 - from a callback the guard could not wrap (a waitable)
@@ -124,27 +125,22 @@ def spin(spinner, node, guard: CallbackGuard, done: Callable[[], bool]) -> int:
     return 0
 
 
-def drain(spinner, node, guard: CallbackGuard, limit_s: float) -> int:
-    """Handle what is queued until DRAIN_QUIET_S passes with nothing to do, at most `limit_s`.
+class Quiet:
+    """The end of a drain: a slice of DRAIN_QUIET_S that ran no callback, or `limit_s` after the start.
 
-    The cap matters when a publisher keeps sending: then the bag ends up to `limit_s` after the stop.
+    Counted by the guard, not timed: spin_once returns after one callback or at its timeout, and a
+    slow callback or a stalled process is not a quiet topic.
     """
-    import rclpy
 
-    deadline = time.monotonic() + limit_s
-    while time.monotonic() < deadline and rclpy.ok() and not guard.broken:
-        started = time.monotonic()
-        try:
-            spinner.spin_once(timeout_sec=DRAIN_QUIET_S)
-        except Exception as exc:  # noqa: BLE001 - as in spin()
-            guard.record(exc)
-        if time.monotonic() - started >= DRAIN_QUIET_S:
-            break
-    guard.summarise(force=True)
-    if guard.broken:
-        node.get_logger().fatal(f"stopping: {guard.consecutive} callbacks failed in a row while draining")
-        return 1
-    return 0
+    def __init__(self, guard: CallbackGuard, limit_s: float) -> None:
+        self.guard = guard
+        self.deadline = time.monotonic() + limit_s
+        self.calls: int | None = None    # callbacks run before the latest slice
+
+    def __call__(self) -> bool:
+        quiet = self.calls == self.guard.calls or time.monotonic() >= self.deadline
+        self.calls = self.guard.calls
+        return quiet
 
 
 def stop_node(node, on_stop: Callable[[object], None] | None, exit_status: Callable[[object], int] | None,
