@@ -40,8 +40,9 @@ fault while
     NEIGHBOUR_HOLD_NS, another joint's reading jumped (a position step no velocity explains:
     any, a frozen encoder's recovery included) less than JUMP_MEMORY_NS before they began,
     and this joint's has not jumped since: a sensor gain or offset begins with a step in its
-    own joint's reading (bench_monitor: on the faulty joint in every such onset, on no other
-    joint), while the coupling moves the neighbours smoothly. This one tells apart what
+    own joint's reading (bench_monitor: on the faulty joint in 29 of 30 such onsets, the 30th a
+    gain at an angle near 0; never on another joint), while the coupling moves the neighbours
+    smoothly. This one tells apart what
     timing cannot: a neighbour whose windows begin at the same hop as the faulty joint's, or
     whose claim comes after its label lapsed. Every joint's jumps of a hop are noted
     (`note_jumps`) before any joint's label is decided, so the joints' order does not matter.
