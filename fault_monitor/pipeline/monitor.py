@@ -205,7 +205,7 @@ class MonitorPipeline:
         decisions = []
         no_reference = self.spec.kind != "residual" and not self._commands_follow()
         stamp = hop.boundary * SAMPLE_PERIOD_NS
-        self.tracker.note_jumps([self._newest_jump(j, hop.boundary) for j in range(len(self.joints))], stamp)
+        self.tracker.note_jumps(self._newest_jumps(hop.boundary), stamp)
         for j, p in enumerate(hop.probabilities):
             if p is None:
                 state = State.NO_REFERENCE if no_reference else State.INSUFFICIENT_DATA
@@ -214,14 +214,14 @@ class MonitorPipeline:
                 decisions.append(self.tracker.classified(j, p, hop.hidden[j], hop.commands, stamp))
         return decisions
 
-    def _newest_jump(self, j: int, boundary: int) -> float:
-        """Return the largest position jump of joint j in the newest hop (0 below the threshold)."""
+    def _newest_jumps(self, boundary: int) -> np.ndarray:
+        """Return every joint's largest position jump in the newest hop, (J,) rad (0 below the threshold)."""
         if not self.features.active:
-            return 0.0
+            return np.zeros(len(self.joints))
         index = np.arange(boundary - self.config.hop + 1, boundary + 1)
-        jumps = np.where(self.features.valid(index), self.features.gather("jump", index)[:, j], 0.0)
-        k = int(np.argmax(np.abs(jumps)))
-        return float(jumps[k]) if abs(jumps[k]) > self.model.observability.jump_threshold else 0.0
+        jumps = np.where(self.features.valid(index)[:, None], self.features.gather("jump", index), 0.0)   # (hop, J)
+        largest = jumps[np.argmax(np.abs(jumps), axis=0), np.arange(jumps.shape[1])]
+        return np.where(np.abs(largest) > self.model.observability.jump_threshold, largest, 0.0)
 
     def _verdicts(self, decisions: list[Decision], stamp_ns: int, boundary: int | None) -> list[JointVerdict]:
         """Verdicts of one hop; latency = now - arrival of the later message of the window's last sample."""

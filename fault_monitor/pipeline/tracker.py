@@ -42,10 +42,10 @@ fault while
     and this joint's has not jumped since: a sensor gain or offset begins with a step in its
     own joint's reading (bench_monitor: on the faulty joint in 29 of 30 such onsets, the 30th a
     gain at an angle near 0; never on another joint), while the coupling moves the neighbours
-    smoothly. This one tells apart what
-    timing cannot: a neighbour whose windows begin at the same hop as the faulty joint's, or
-    whose claim comes after its label lapsed. Every joint's jumps of a hop are noted
-    (`note_jumps`) before any joint's label is decided, so the joints' order does not matter.
+    smoothly. This one tells apart what timing cannot: a neighbour whose windows begin at the
+    same hop as the faulty joint's, or whose claim comes after its label lapsed. Every joint's
+    jumps of a hop are noted (`note_jumps`) before any joint's label is decided, so the
+    joints' order does not matter.
 A change to healthy is never held. The windows' agreement still counts, so a fault that
 persists is labelled at the first hop the hold allows; a transient has broken its run by
 then. A held joint's verdict names the joint and the reason (`held_by`, `held_because`).

@@ -47,11 +47,11 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
 
     Callbacks run under a CallbackGuard: a failing callback is logged and counted, and only
     `max_consecutive_failures` in a row stop the node. With `drain_s` > 0 the executor keeps
-    handling callbacks after the stop (a signal or `finished`) until DRAIN_QUIET_S passes with
-    none, at most `drain_s`, before `on_stop`: what DDS had delivered at the stop is handled,
-    and with a publisher still sending, what comes in up to `drain_s` after it too. Returns 0 on a normal stop (or
-    `exit_status(node)`, asked after `on_stop`), 1 when the callbacks kept failing, 2 when the
-    factory raises StartupError (its message printed).
+    handling callbacks after the stop (a signal or `finished`) until a slice of DRAIN_QUIET_S
+    runs none, at most `drain_s`, before `on_stop`: what DDS had delivered at the stop is
+    handled, and with a publisher still sending, what comes in up to `drain_s` after it too.
+    Returns 0 on a normal stop (or `exit_status(node)`, asked after `on_stop`), 1 when the
+    callbacks kept failing, 2 when the factory raises StartupError (its message printed).
     """
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
