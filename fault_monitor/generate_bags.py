@@ -265,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--duration must be > 0")
     if not 1 <= args.compression_level <= 22:
         parser.error("--compression-level must lie in 1..22")
+    if args.workers is not None and args.workers < 1:
+        parser.error("--workers must be >= 1")
     try:
         files = list(args.scenarios) or scenario_files(args.scenario_dir)
         for f in files:  # validate every file before simulating anything
@@ -277,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"generate_bags: {args.out}: cannot create the directory ({exc.strerror})", file=sys.stderr)
         return 2
     jobs = [(str(f), str(args.out), args.duration, args.compression_level) for f in files]
-    workers = max(1, min(args.workers or os.cpu_count() or 1, len(jobs)))
+    workers = min(args.workers or os.cpu_count() or 1, len(jobs))
     try:
         if workers == 1:
             results = list(map(_work, jobs))

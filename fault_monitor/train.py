@@ -31,7 +31,7 @@ from fault_monitor.model_metadata import describe_and_save
 from fault_monitor.model_input import KINDS, InputSpec
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
-from fault_monitor.training import TrainConfig, fit, normalisation
+from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation
 from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
 
 DEFAULT_WINDOW = 512
@@ -131,7 +131,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--window must be a positive multiple of 256, got {args.window}")
     if not 0.0 <= args.command_dropout < 1.0:
         parser.error("--command-dropout must lie in [0, 1)")
-    config = TrainConfig(**{k: getattr(args, k) for k in defaults.to_dict() if k != "progress"})
+    try:
+        config = TrainConfig(**{k: getattr(args, k) for k in defaults.to_dict() if k != "progress"})
+    except TrainConfigError as exc:
+        parser.error(f"--{exc.setting.replace('_', '-')} {exc.requirement}")
     try:
         meta = train_dcnn(args.data, args.out, args.window, args.hop, args.kind, args.context, config,
                           args.command_dropout, command="train " + " ".join(sys.argv[1:] if argv is None else argv))

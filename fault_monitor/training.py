@@ -11,6 +11,7 @@ Each epoch draws a class-balanced sample of the training windows (at most
 from __future__ import annotations
 
 import copy
+import math
 import random
 import time
 from dataclasses import asdict, dataclass, field
@@ -22,6 +23,14 @@ from tqdm import tqdm
 
 from fault_monitor.labels import NUM_CLASSES
 from fault_monitor.windows import WindowSet
+
+
+class TrainConfigError(ValueError):
+    """A training setting that cannot work: `setting` names the field, the message what it must be."""
+
+    def __init__(self, setting: str, requirement: str) -> None:
+        super().__init__(f"{setting} {requirement}")
+        self.setting, self.requirement = setting, requirement
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,21 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     progress: bool = True
+
+    def __post_init__(self) -> None:
+        # refused here, not deep in the loop: epochs 0 saved an untrained model, max_per_class 0
+        # divided by zero, threads 0 was torch's RuntimeError
+        for name in ("epochs", "batch_size", "patience", "max_per_class", "threads"):
+            if getattr(self, name) < 1:
+                raise TrainConfigError(name, f"must be >= 1, got {getattr(self, name)}")
+        if self.seed < 0:
+            raise TrainConfigError("seed", f"must be >= 0, got {self.seed}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise TrainConfigError("lr", f"must be a finite number > 0, got {self.lr}")
+        if not 0 < self.lr_decay <= 1:   # NaN fails too
+            raise TrainConfigError("lr_decay", f"must lie in (0, 1], got {self.lr_decay}")
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise TrainConfigError("weight_decay", f"must be a finite number >= 0, got {self.weight_decay}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -134,6 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         parser.error("--episodes must be >= 1")
+    for flag, value in (("--limit", args.limit), ("--workers", args.workers)):
+        if value is not None and value < 1:   # --limit 0 wrote an empty dataset, -3 dropped the last three
+            parser.error(f"{flag} must be >= 1, got {value}")
     if args.out.exists() and any(args.out.iterdir()):
         parser.error(f"--out {args.out} exists and is not empty")
     for flag, value in (("--mismatch", args.mismatch), ("--mismatch-fixed", args.mismatch_fixed)):

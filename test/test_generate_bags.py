@@ -154,10 +154,14 @@ def test_bad_paths_and_arguments(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["--out", str(tmp_path), "--scenario-dir", str(tmp_path / "empty")]) == 2
     assert "no scenario files" in capsys.readouterr().err
-    for args in (["--duration", "0"], ["--compression-level", "0"]):
-        with pytest.raises(SystemExit) as exit_info:
+    for args in (["--duration", "0"], ["--compression-level", "0"], ["--workers", "0"], ["--workers", "-1"]):
+        with pytest.raises(SystemExit) as exit_info:   # --workers 0 and -1 had been run as 1 worker (or all)
             main(["--out", str(tmp_path), *args])
         assert exit_info.value.code == 2
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path), "--workers", "0"])
+    assert "--workers must be >= 1" in capsys.readouterr().err
 
 
 def test_event_sample_is_the_simulators():

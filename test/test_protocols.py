@@ -152,3 +152,15 @@ def test_generate_dataset_refuses_bad_mismatch_arguments(tmp_path, capsys, args,
         main([*args, "--out", str(tmp_path / "never")])
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize("args, expected", [(["--limit", "0"], "--limit must be >= 1"),
+                                            (["--limit", "-3"], "--limit must be >= 1"),
+                                            (["--workers", "0"], "--workers must be >= 1"),
+                                            (["--workers", "-2"], "--workers must be >= 1")])
+def test_generate_dataset_refuses_counts_below_one(tmp_path, capsys, args, expected):
+    """--limit 0 wrote an empty dataset and --limit -3 dropped the last three episodes, both with exit 0."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--episodes", "5", "--out", str(tmp_path / "d"), *args])
+    assert exit_info.value.code == 2 and expected in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()

@@ -119,16 +119,29 @@ def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run, monkeyp
 
 def test_bad_options_are_refused(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "b.mcap", streams, n=10)
-    for args, expected in ((["--live", "--speed", "0"], "--speed must be > 0"),
-                           (["--live", "--wait-for-subscribers", "-1"], "--wait-for-subscribers must be >= 0"),
+    for args, expected in ((["--live", "--speed", "0"], "--speed must be a finite number > 0"),
+                           (["--live", "--wait-for-subscribers", "-1"],
+                            "--wait-for-subscribers must be a finite number >= 0"),
                            (["--joint-map", "a"], "expected FROM:=TO"),
                            (["--joint-map", "a:=shoulder_joint", "--joint-map", "b:=shoulder_joint"],
                             "several bag joints map to shoulder_joint"),
                            (["--payload", "-1"], "--payload must be a finite mass"),
                            (["--payload", "7"], "outside the arm's rating"),
-                           (["--joints", "a,b"], "--joints: 2 joints given; the model diagnoses 6")):
+                           (["--joints", "a,b"], "--joints: 2 joints given; the model diagnoses 6"),
+                           (["--threads", "0"], "--threads must be >= 1"),   # was a torch RuntimeError
+                           (["--live", "--speed", "nan"], "--speed must be a finite number > 0"),
+                           (["--live", "--wait-for-subscribers", "nan"], "--wait-for-subscribers must be")):
         result = run([bag, "--model", model_path, "--no-output", *args])
         assert result.returncode == 1 and expected in result.stderr, (args, result.stderr)
+        assert "Traceback" not in result.stderr
+
+
+def test_fleet_refuses_workers_below_one(tmp_path, streams, model_path, run):
+    """--workers 0 was read as "the default" (all cores) and -1 was refused: both are refused now."""
+    bags = [write_bag(tmp_path / f"{name}.mcap", streams, n=10) for name in ("a", "b")]
+    for workers in ("0", "-1"):
+        result = run([*bags, "--model", model_path, "--no-output", "--workers", workers])
+        assert result.returncode == 1 and "--workers must be >= 1" in result.stderr, result.stderr
         assert "Traceback" not in result.stderr
 
 

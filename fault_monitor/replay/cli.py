@@ -22,6 +22,7 @@ options, or when a bag of a fleet failed (the other bags' reports are still writ
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -97,9 +98,9 @@ def replay_one(args: argparse.Namespace, bag: Path, options: ReplayOptions) -> i
 def replay_fleet(args: argparse.Namespace, bags: list[Path], options: ReplayOptions) -> int:
     if args.out is not None and args.out.suffix == ".mcap":
         raise UsageError(f"--out {args.out}: several bags need an output directory, not one .mcap")
-    workers = args.workers or os.cpu_count() or 1
-    if workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be >= 1")
+    workers = args.workers or os.cpu_count() or 1
     load_model(args.model)  # a bad model fails once, here, not once per bag
     directory = prepare_directory(args.out or DEFAULT_OUT_DIR, "--out")
     jobs = [FleetJob(str(bag), str(directory / f"{stem}.replay.mcap"), not args.no_output,
@@ -128,10 +129,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.live:
             if fleet:
                 raise UsageError("--live plays one bag")
-            if args.speed <= 0:
-                raise UsageError("--speed must be > 0")
-            if args.wait_for_subscribers < 0:
-                raise UsageError("--wait-for-subscribers must be >= 0")
+            if not (math.isfinite(args.speed) and args.speed > 0):
+                raise UsageError(f"--speed must be a finite number > 0, got {args.speed}")
+            if not (math.isfinite(args.wait_for_subscribers) and args.wait_for_subscribers >= 0):
+                raise UsageError("--wait-for-subscribers must be a finite number >= 0, "
+                                 f"got {args.wait_for_subscribers}")
             return replay_live(bags[0], args.speed, parse_map(args.topic_map, "topic"), args.loop,
                                args.wait_for_subscribers)
         options = options_from(args)

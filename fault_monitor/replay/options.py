@@ -53,6 +53,8 @@ class ReplayOptions:
     timeline: bool = True                         # write the timeline PNG with the report
 
     def __post_init__(self) -> None:
+        if self.threads < 1:
+            raise UsageError(f"--threads must be >= 1, got {self.threads}")
         if self.payload_kg is not None and not (math.isfinite(self.payload_kg) and
                                                 0.0 <= self.payload_kg <= MAX_PAYLOAD_KG):
             raise UsageError(f"--payload must be a finite mass in 0..{MAX_PAYLOAD_KG:g} kg, got {self.payload_kg}")

@@ -1,0 +1,35 @@
+"""train's command line: a training setting that cannot work is refused before any data is read."""
+
+import pytest
+
+from fault_monitor.train import main
+from fault_monitor.training import TrainConfig
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--epochs", "0"], "--epochs must be >= 1"),                 # wrote an untrained model, exit 0
+    (["--threads", "0"], "--threads must be >= 1"),               # torch RuntimeError traceback
+    (["--max-per-class", "0"], "--max-per-class must be >= 1"),   # ZeroDivisionError traceback
+    (["--batch-size", "0"], "--batch-size must be >= 1"),         # "range() arg 3 must not be zero"
+    (["--patience", "0"], "--patience must be >= 1"),
+    (["--lr", "nan"], "--lr must be a finite number > 0"),
+    (["--lr", "-0.1"], "--lr must be a finite number > 0"),
+    (["--lr-decay", "0"], "--lr-decay must lie in (0, 1]"),
+    (["--lr-decay", "1.5"], "--lr-decay must lie in (0, 1]"),
+    (["--weight-decay", "-1"], "--weight-decay must be a finite number >= 0"),
+    (["--seed", "-1"], "--seed must be >= 0"),
+])
+def test_unworkable_settings_are_refused_with_the_flag_named(tmp_path, capsys, args, expected):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / "m.pt"), *args])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and expected in err, err
+    assert "Traceback" not in err and not (tmp_path / "m.pt").exists()
+
+
+def test_the_library_refuses_them_too():
+    with pytest.raises(ValueError, match="epochs must be >= 1"):
+        TrainConfig(epochs=0)
+    with pytest.raises(ValueError, match="lr_decay must lie in"):
+        TrainConfig(lr_decay=float("inf"))
+    assert TrainConfig().epochs >= 1   # the defaults are valid
