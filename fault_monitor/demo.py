@@ -261,6 +261,11 @@ def main(argv: list[str] | None = None) -> int:
     schedule = args.schedule or share_path(SCHEDULE)
     if not schedule.is_file():
         parser.error(f"--schedule {schedule}: no such file")
+    from sim_joint.schedule import ScheduleError, load_schedule   # pinocchio: only once the arguments are read
+    try:
+        load_schedule(schedule)   # sim_joint would refuse it, but only after the monitor had started
+    except ScheduleError as exc:
+        parser.error(f"--schedule {exc}")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="fault_monitor_demo_"))
     log_dir.mkdir(parents=True, exist_ok=True)
     if args.offline:
