@@ -24,6 +24,7 @@ import numpy as np
 
 from fault_monitor.bag import BagError, open_bag
 from fault_monitor.identification import identify
+from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.pipeline.decode import decode_joint_states
 from fault_monitor.replay.metadata import resolve_payload
 from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
@@ -83,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     joints = tuple(j for j in args.joints.split(",") if j)
     try:
+        # refused before the identification, not after it (it had been a traceback, the work lost)
+        prepare_directory(args.output.parent, "--output", args.output, create=False)
         payload = resolve_payload(args.payload, args.bag, True)
         if payload.note:
             print(f"calibrate: {payload.note}", file=sys.stderr)
@@ -92,10 +95,18 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"{args.bag}: no stretch of {MIN_STRETCH} consecutive 1 ms samples of {args.topic} with "
                              f"position, velocity and effort of {', '.join(joints)}")
         calibration = identify(robot, [(s[:, 0], s[:, 1], s[:, 2]) for s in stretches], source=str(args.bag))
-    except (BagError, RobotModelError, ValueError) as exc:
+    except (BagError, RobotModelError, ValueError) as exc:   # OutputPathError is a ValueError
         print(f"calibrate: {exc}", file=sys.stderr)
         return 2
-    calibration.save(args.output)
+    try:
+        prepare_directory(args.output.parent, "--output", args.output)
+        calibration.save(args.output)
+    except OutputPathError as exc:
+        print(f"calibrate: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"calibrate: --output {args.output}: cannot write the calibration ({exc.strerror})", file=sys.stderr)
+        return 2
     samples = sum(len(s) for s in stretches)
     print(f"identified from {samples} samples in {len(stretches)} stretch(es) of {args.bag}; wrote {args.output}")
     print("joint            residual rms with the URDF -> identified (N m, filtered)")

@@ -28,6 +28,7 @@ from fault_monitor.labels import HEALTHY
 from fault_monitor.metrics import (confusion_table, hidden_share_by_joint, hidden_share_table, observability_summary,
                                    per_class_table, plot_confusion, script_lines, summarize)
 from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model, probabilities
+from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 
 
@@ -98,10 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.hop < 1:
         parser.error("--hop must be >= 1")
     try:
+        if args.out:
+            prepare_directory(args.out, "--out", create=False)   # refused before the evaluation, not after it
         model = load_model(args.model)
         summary, _, _ = evaluate(model, args.data, args.split, args.hop, operating_point=not args.raw,
                                  commands=not args.no_commands)
-    except (ModelLoadError, DatasetError) as exc:
+    except (ModelLoadError, DatasetError, OutputPathError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2
     text = report_text(summary)

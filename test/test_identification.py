@@ -118,3 +118,13 @@ def test_calibrate_says_what_is_missing(tmp_path):
     result = subprocess.run([executable("calibrate"), str(bag), "-o", str(tmp_path / "x.json")],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "no stretch of 1000 consecutive" in result.stderr
+
+
+def test_calibrate_refuses_an_output_it_cannot_write_before_identifying(tmp_path, capsys):
+    """-o below a file was a traceback, and only after the whole identification."""
+    from fault_monitor.calibrate import main
+    (tmp_path / "a_file").write_text("")
+    assert main([str(tmp_path / "not_read.bag"), "-o", str(tmp_path / "a_file" / "arm.json")]) == 2
+    err = capsys.readouterr().err
+    assert "--output" in err and "a_file is a file, not a directory" in err, err
+    assert "not_read.bag" not in err   # refused before the bag was opened

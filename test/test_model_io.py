@@ -137,3 +137,12 @@ def test_evaluate_refuses_a_bad_model_without_a_traceback(tmp_path, model_path, 
     result = subprocess.run([executable("evaluate"), "--model", str(model_path), "--data", str(tmp_path)],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "evaluate:" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_evaluate_refuses_an_out_below_a_file_before_evaluating(tmp_path, capsys):
+    """--out below a file was a FileExistsError traceback after the whole evaluation."""
+    from fault_monitor.evaluate import main
+    (tmp_path / "a_file").write_text("")
+    assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / "a_file" / "eval")]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "a_file is a file, not a directory" in err and "not_read" not in err, err

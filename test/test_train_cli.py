@@ -33,3 +33,11 @@ def test_the_library_refuses_them_too():
     with pytest.raises(ValueError, match="lr_decay must lie in"):
         TrainConfig(lr_decay=float("inf"))
     assert TrainConfig().epochs >= 1   # the defaults are valid
+
+
+def test_an_output_below_a_file_is_refused_before_training(tmp_path, capsys):
+    """save_model's mkdir would have raised only after the training (a traceback, the run lost)."""
+    (tmp_path / "a_file").write_text("")
+    assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / "a_file" / "m.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "a_file is a file, not a directory" in err and "not_read" not in err, err

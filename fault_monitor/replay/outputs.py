@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fault_monitor.output_paths import prepare_directory
 from fault_monitor.replay.options import UsageError
 
 DEFAULT_OUT_DIR = Path("replay_out")
@@ -61,22 +62,6 @@ def output_stems(bags: list[Path]) -> list[str]:
             n += 1
         out.append(f"{stem}-{n}" if n > 1 else stem)
     return out
-
-
-def prepare_directory(directory: Path, what: str, shown: Path | None = None, create: bool = True) -> Path:
-    """Check that `directory` can be one and create it (and its parents) if asked; UsageError naming the obstacle."""
-    for ancestor in (directory, *directory.parents):
-        if ancestor.exists():
-            if not ancestor.is_dir():
-                raise UsageError(f"{what} {shown or directory}: {ancestor} is a file, not a directory")
-            break
-    if not create:
-        return directory
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{what} {directory}: cannot create it ({exc.strerror})") from None
-    return directory
 
 
 def output_bag(out: Path | None, stem: str) -> Path:
