@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from fault_monitor import processes
+from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.resources import share_path
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
 from fault_monitor.scoring import Scorer
@@ -267,7 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     except ScheduleError as exc:
         parser.error(f"--schedule {exc}")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="fault_monitor_demo_"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        prepare_directory(log_dir, "--log-dir")
+    except OutputPathError as exc:
+        parser.error(str(exc))
     if args.offline:
         return run_offline(args.duration, schedule, args.model, log_dir)
     return run_demo(args.duration, schedule, args.model, log_dir)

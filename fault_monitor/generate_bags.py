@@ -39,6 +39,7 @@ from pathlib import Path
 from fault_monitor.bag import BagError, BagWriter
 from fault_monitor.bag.writer import DEFAULT_COMPRESSION_LEVEL
 from fault_monitor.labels import FAULTS
+from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.scenarios import SCENARIO_DIR, Scenario, ScenarioError, load_scenario, scenario_files
 from fault_monitor.version import code_version
 from sim_joint.faults import JointFault
@@ -271,12 +272,9 @@ def main(argv: list[str] | None = None) -> int:
         files = list(args.scenarios) or scenario_files(args.scenario_dir)
         for f in files:  # validate every file before simulating anything
             load_scenario(f)
-        args.out.mkdir(parents=True, exist_ok=True)
-    except ScenarioError as exc:
+        prepare_directory(args.out, "--out")
+    except (ScenarioError, OutputPathError) as exc:
         print(f"generate_bags: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"generate_bags: {args.out}: cannot create the directory ({exc.strerror})", file=sys.stderr)
         return 2
     jobs = [(str(f), str(args.out), args.duration, args.compression_level) for f in files]
     workers = min(args.workers or os.cpu_count() or 1, len(jobs))

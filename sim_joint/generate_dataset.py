@@ -32,6 +32,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
+from fault_monitor.output_paths import OutputPathError, prepare_directory
 from sim_joint.calibration_run import CALIBRATION_SEGMENT_S, CALIBRATION_SEGMENTS, calibrate_episode, calibration_array
 from sim_joint.integrator import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
 from sim_joint.mismatch import MAX_MISMATCH
@@ -137,6 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     for flag, value in (("--limit", args.limit), ("--workers", args.workers)):
         if value is not None and value < 1:   # --limit 0 wrote an empty dataset, -3 dropped the last three
             parser.error(f"{flag} must be >= 1, got {value}")
+    try:
+        prepare_directory(args.out, "--out", create=False)
+    except OutputPathError as exc:
+        parser.error(str(exc))
     if args.out.exists() and any(args.out.iterdir()):
         parser.error(f"--out {args.out} exists and is not empty")
     for flag, value in (("--mismatch", args.mismatch), ("--mismatch-fixed", args.mismatch_fixed)):

@@ -98,3 +98,13 @@ def test_a_bad_schedule_is_refused_before_any_process_starts(tmp_path):
         assert result.returncode == 2 and expected in result.stderr, result.stdout + result.stderr
         assert "starting the monitor" not in result.stdout and "summary" not in result.stdout
         assert "Traceback" not in result.stderr
+
+
+def test_a_log_dir_below_a_file_is_refused(tmp_path):
+    """It was a NotADirectoryError traceback."""
+    (tmp_path / "a_file").write_text("")
+    for offline in ([], ["--offline"]):
+        result = subprocess.run([executable("demo"), "--duration", "2", *offline, "--log-dir",
+                                 str(tmp_path / "a_file" / "logs")], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and "a_file is a file, not a directory" in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr

@@ -162,6 +162,9 @@ def test_bad_paths_and_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--out", str(tmp_path), "--workers", "0"])
     assert "--workers must be >= 1" in capsys.readouterr().err
+    (tmp_path / "a_file").write_text("")
+    assert main(["--out", str(tmp_path / "a_file" / "bags")]) == 2
+    assert "a_file is a file, not a directory" in capsys.readouterr().err
 
 
 def test_event_sample_is_the_simulators():

@@ -164,3 +164,11 @@ def test_generate_dataset_refuses_counts_below_one(tmp_path, capsys, args, expec
         main(["--episodes", "5", "--out", str(tmp_path / "d"), *args])
     assert exit_info.value.code == 2 and expected in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
+
+
+def test_generate_dataset_refuses_an_out_below_a_file(tmp_path, capsys):
+    """It was a NotADirectoryError traceback."""
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--episodes", "2", "--out", str(tmp_path / "a_file" / "d")])
+    assert exit_info.value.code == 2 and "a_file is a file, not a directory" in capsys.readouterr().err
