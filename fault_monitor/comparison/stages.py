@@ -157,7 +157,10 @@ def combined_report(settings: Settings, store: WindowStore, started: float, load
              "test split; observable and set figures as in compare_paper.md. 'previous': results/previous/"
              "compare_methods.md, input (c), N1 = 1024, made 2026-12-12 on the previous simulator (before the "
              "1 ms RK4 step and the mismatch), so it compares only roughly.", "",
-             "Per-protocol details (recipes, costs, joints, ceiling): compare_paper.md, compare_generalization.md."]
+             "Per-protocol details (recipes, costs, joints, ceiling): compare_paper.md, compare_generalization.md.",
+             "", "This report is rewritten from the cached runs after every stage: 'Made by' names the invocation "
+             "that last rewrote it, not the ones that trained its runs (each run's command and date: "
+             "compare_methods.csv)."]
     lines = header("Fault classifiers on both protocols", settings, load, time.perf_counter() - started, notes)
     lines += ["| method (input) | paper: balanced % | observable balanced % | generalization: balanced % | observable "
               "balanced % | set accuracy % | mean set size | previous (c, N1 1024): paper / generalization "
