@@ -65,8 +65,10 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                         help="default data/bench_cache (quick: data/bench_quick/cache)")
     parser.add_argument("--workers", type=int, default=2, help="processes building the windows' signals")
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        parser.error(f"--seeds must be at least 1, got {args.seeds}")
+    for flag, value in (("--seeds", args.seeds), ("--baseline-epochs", args.baseline_epochs),
+                        ("--baseline-max-per-class", args.baseline_max_per_class), ("--workers", args.workers)):
+        if value is not None and value < 1:   # the baselines' were a TrainConfigError traceback mid-run
+            parser.error(f"{flag} must be at least 1, got {value}")
     return args
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from fault_monitor.bag import BagError, open_bag
 from fault_monitor.identification import identify
-from fault_monitor.output_paths import OutputPathError, prepare_directory
+from fault_monitor.output_paths import OutputPathError, prepare_directory, prepare_file
 from fault_monitor.pipeline.decode import decode_joint_states
 from fault_monitor.replay.metadata import resolve_payload
 from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     joints = tuple(j for j in args.joints.split(",") if j)
     try:
         # refused before the identification, not after it (it had been a traceback, the work lost)
-        prepare_directory(args.output.parent, "--output", args.output, create=False)
+        prepare_file(args.output, "--output")
         payload = resolve_payload(args.payload, args.bag, True)
         if payload.note:
             print(f"calibrate: {payload.note}", file=sys.stderr)

@@ -14,6 +14,7 @@ Ctrl-C stops both processes cleanly and still prints the summary.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -257,8 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--offline", action="store_true", help="no ROS: the same simulation as a bag through the "
                         "monitor's pipeline (replay's offline path), deterministic")
     args = parser.parse_args(argv)
-    if args.duration <= 0:
-        parser.error("--duration must be > 0")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        parser.error(f"--duration must be a finite number > 0, got {args.duration}")
     schedule = args.schedule or share_path(SCHEDULE)
     if not schedule.is_file():
         parser.error(f"--schedule {schedule}: no such file")

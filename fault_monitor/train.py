@@ -30,7 +30,7 @@ from fault_monitor.metrics import per_class_table
 from fault_monitor.model_metadata import describe_and_save
 from fault_monitor.model_input import KINDS, InputSpec
 from fault_monitor.observability import ObservabilityConfig
-from fault_monitor.output_paths import prepare_directory
+from fault_monitor.output_paths import prepare_file
 from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation
 from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     except TrainConfigError as exc:
         parser.error(f"--{exc.setting.replace('_', '-')} {exc.requirement}")
     try:
-        prepare_directory(args.out.parent, "--out", args.out, create=False)   # before the training, not after it
+        prepare_file(args.out, "--out")   # before the training, not after it
         meta = train_dcnn(args.data, args.out, args.window, args.hop, args.kind, args.context, config,
                           args.command_dropout, command="train " + " ".join(sys.argv[1:] if argv is None else argv))
     except (DatasetError, FloatingPointError, ValueError) as exc:   # OutputPathError is a ValueError

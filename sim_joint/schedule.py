@@ -98,9 +98,11 @@ def read_yaml(path: str | Path, what: str, error: type[ValueError]) -> object:
     """Load a YAML file's document; raise `error` with a one-line message naming the file otherwise."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start}); YAML files are UTF-8") from None
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

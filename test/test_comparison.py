@@ -128,6 +128,10 @@ def test_the_cli_refuses_fewer_than_one_seed(capsys):
     with pytest.raises(SystemExit):
         cli.parse(["--stage", "seeds", "--seeds", "0"])
     assert "--seeds must be at least 1, got 0" in capsys.readouterr().err
+    for flag in ("--baseline-epochs", "--baseline-max-per-class", "--workers"):   # were tracebacks mid-run
+        with pytest.raises(SystemExit):
+            cli.parse(["--stage", "paper", flag, "0"])
+        assert f"{flag} must be at least 1, got 0" in capsys.readouterr().err
 
 
 def test_a_stage_asked_for_no_protocol_keeps_the_cached_ones_in_its_report(settings, store):

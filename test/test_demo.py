@@ -87,17 +87,20 @@ def test_ctrl_c_stops_both_processes_cleanly(tmp_path, ros_env):
 
 def test_a_bad_schedule_is_refused_before_any_process_starts(tmp_path):
     """It had started the monitor, printed sim_joint's refusal, then an empty table and summary (exit 1)."""
-    cases = {"faults: [1, 2\n": "not valid YAML",
-             "faults:\n  - {at: 1.0, joint: elbow, label: F2}\n": "unknown joint 'elbow'",
-             "faults:\n  - {at: 1.0, joint: wrist1_joint, label: F11}\n": "F11"}
-    for n, (text, expected) in enumerate(cases.items()):
+    texts = {"faults: [1, 2\n".encode(): "not valid YAML",
+             b"faults:\n  - {at: 1.0, joint: elbow, label: F2}\n": "unknown joint 'elbow'",
+             b"faults:\n  - {at: 1.0, joint: wrist1_joint, label: F11}\n": "F11",
+             b"faults: []  # caf\xe9\n": "not UTF-8 text"}   # Latin-1: a UnicodeDecodeError traceback
+    for n, (text, expected) in enumerate(texts.items()):
         schedule = tmp_path / f"s{n}.yaml"
-        schedule.write_text(text)
+        schedule.write_bytes(text)
         result = subprocess.run([executable("demo"), "--duration", "2", "--schedule", str(schedule),
                                  "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60)
         assert result.returncode == 2 and expected in result.stderr, result.stdout + result.stderr
         assert "starting the monitor" not in result.stdout and "summary" not in result.stdout
         assert "Traceback" not in result.stderr
+    result = subprocess.run([executable("demo"), "--duration", "nan"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--duration must be a finite number > 0" in result.stderr, result.stderr
 
 
 def test_a_log_dir_below_a_file_is_refused(tmp_path):

@@ -128,3 +128,7 @@ def test_calibrate_refuses_an_output_it_cannot_write_before_identifying(tmp_path
     err = capsys.readouterr().err
     assert "--output" in err and "a_file is a file, not a directory" in err, err
     assert "not_read.bag" not in err   # refused before the bag was opened
+    (tmp_path / "a_dir").mkdir()
+    assert main([str(tmp_path / "not_read.bag"), "-o", str(tmp_path / "a_dir")]) == 2
+    err = capsys.readouterr().err
+    assert "--output" in err and "is a directory" in err and "not_read.bag" not in err, err

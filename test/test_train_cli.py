@@ -41,3 +41,18 @@ def test_an_output_below_a_file_is_refused_before_training(tmp_path, capsys):
     assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / "a_file" / "m.pt")]) == 2
     err = capsys.readouterr().err
     assert "--out" in err and "a_file is a file, not a directory" in err and "not_read" not in err, err
+
+
+def test_an_out_that_is_a_directory_is_refused_before_training(tmp_path, capsys):
+    """torch.save into a directory raised a RuntimeError traceback after the whole training."""
+    (tmp_path / "models").mkdir()
+    assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / "models")]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "is a directory" in err and "not_read" not in err, err
+
+
+def test_an_out_path_that_cannot_be_checked_is_refused(tmp_path, capsys):
+    """Path.exists() raises OSError for a name too long (and for a directory it may not read): a traceback."""
+    assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / ("x" * 300) / "m.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "cannot check" in err and "Traceback" not in err, err
