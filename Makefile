@@ -62,7 +62,8 @@ bench: $(STAMP) $(GENERALIZATION)
 	$(BIN)/python bench/bench_mismatch.py
 	$(BIN)/python bench/bench_inference.py
 
-# The classifier comparison and the N1 sweep (results/compare_*.md, seeds_dcnn.md, window_sweep*.md).
+# The classifier comparison and the N1 sweep (results/compare_*.md, seeds_dcnn.md, window_sweep*.md,
+# offset_evidence.md).
 # Hours on 2 cores; resumable (finished runs are cached under data/bench_cache/). Its generalization
 # data: the first 300 of the shipped model's 800 episodes (same seed, mismatch and split rule).
 COMPARE_GENERALIZATION := data/generalization_300
@@ -75,6 +76,7 @@ compare: $(STAMP) $(COMPARE_GENERALIZATION)/dataset.json
 		--seed-protocols paper generalization
 	$(BIN)/python bench/sweep_window.py --data $(COMPARE_GENERALIZATION)
 	$(BIN)/python bench/sweep_window.py --data $(COMPARE_GENERALIZATION) --variant d --windows 512
+	$(BIN)/python bench/offset_evidence.py --generalization-data $(COMPARE_GENERALIZATION)
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
 MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0

@@ -162,3 +162,17 @@ def test_the_sweep_files_each_input_apart_and_keys_its_replays_by_the_packages_c
     tracker = copy / "pipeline" / "tracker.py"
     tracker.write_text(tracker.read_text() + "\n# changed\n")
     assert package_code() != before
+
+
+def test_offset_evidence_reads_the_cached_run_and_counts_every_observable_offset_window(settings, store):
+    stage_methods(settings, store, "paper", time.perf_counter(), load_average())   # cached: trains nothing
+    bench = load_script(REPO / "bench" / "offset_evidence.py")
+    bands, healthy = bench.evidence("e", store, settings, "paper")
+    predictions = find_run(settings, store, "paper", "DCNN").predictions()
+    for code in ("F2", "F8"):
+        cls = CODES.index(code)
+        observable = int(((predictions["truth"] == cls) & (predictions["label"] == cls)).sum())
+        assert sum(r["windows"] for r in bands if r["class"] == code) == observable
+    assert all(0.0 <= r["recall"] <= 1.0 for r in bands)
+    assert sum(r["healthy_windows"] for r in healthy) == int((predictions["truth"] == CODES.index("F10")).sum())
+    assert all(r["abs_offset_z_p50"] <= r["abs_offset_z_p99"] for r in healthy)
