@@ -9,8 +9,8 @@ N1 = 512, seed 0; nothing is trained) and their test windows, and prints:
    estimator (|f_b| / offset_std, the margin observability.py compares with z = 3), and the
    DCNN's recall in each band;
 2. what a HEALTHY joint's window-mean |offset z-score| reaches (median, 99th percentile),
-   in healthy episodes and in episodes with a fault (by its class: a neighbour's fault), and how
-   often the DCNN calls that healthy joint F2.
+   in healthy episodes and beside a faulty joint (the episode's fault class, on another
+   joint), and how often the DCNN calls that healthy joint F2.
 An offset is told apart only where its trace stands out of what healthy joints show in the
 same situations. Writes results/offset_evidence.md and .csv.
 """
@@ -87,13 +87,15 @@ def evidence(variant: str, store: WindowStore, settings: Settings,
                               "recall": float((said[pick] == cls).mean()),
                               "median_abs_offset_z": float(np.median(z[pick]))})
     dataset = store.dataset(protocol)
-    episode_label = {r.episode_id: r.spec["label"] for r in dataset.records}
-    beside = np.array([episode_label[int(e)] for e in predictions["episode"]])
+    fault_of = {r.episode_id: (r.spec["label"], int(r.spec["fault_joint"])) for r in dataset.records}
+    beside = np.array([fault_of[int(e)][0] for e in predictions["episode"]])
+    pairs = zip(predictions["episode"].tolist(), predictions["joint"].tolist())
+    other_joint = np.array([fault_of[e][1] != j for e, j in pairs])
     healthy = truth == HEALTHY.index
     f2 = CODES.index("F2")
     neighbours = []
     for code in CODES:
-        pick = healthy & (beside == code)
+        pick = healthy & (beside == code) & other_joint   # not the faulty joint itself (before its onset)
         if pick.any():
             neighbours.append({"input": variant, "episode_fault": code, "healthy_windows": int(pick.sum()),
                                "abs_offset_z_p50": float(np.quantile(z[pick], 0.5)),
@@ -124,8 +126,8 @@ def main(argv: list[str] | None = None) -> int:
              "|---|---|---|---|---|---|"]
     lines += [f"| {r['input']} | {r['class']} | {r['margin']} | {r['windows']} | {100 * r['recall']:.1f} | "
               f"{r['median_abs_offset_z']:.1f} |" for r in bands]
-    lines += ["", "| input | healthy windows of episodes with | windows | abs(offset z) median | 99th percentile | "
-              "called F2 % |", "|---|---|---|---|---|---|"]
+    lines += ["", "| input | healthy joint, the episode's fault on another joint | windows | abs(offset z) median | "
+              "99th percentile | called F2 % |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['input']} | {r['episode_fault']} {names[r['episode_fault']]} | {r['healthy_windows']} | "
               f"{r['abs_offset_z_p50']:.1f} | {r['abs_offset_z_p99']:.1f} | {100 * r['called_F2']:.2f} |"
               for r in neighbours]

@@ -174,5 +174,8 @@ def test_offset_evidence_reads_the_cached_run_and_counts_every_observable_offset
         observable = int(((predictions["truth"] == cls) & (predictions["label"] == cls)).sum())
         assert sum(r["windows"] for r in bands if r["class"] == code) == observable
     assert all(0.0 <= r["recall"] <= 1.0 for r in bands)
-    assert sum(r["healthy_windows"] for r in healthy) == int((predictions["truth"] == CODES.index("F10")).sum())
+    fault_joint = {r.episode_id: int(r.spec["fault_joint"]) for r in store.dataset("paper").records}
+    beside = [fault_joint[e] != j for e, j in zip(predictions["episode"].tolist(), predictions["joint"].tolist())]
+    assert sum(r["healthy_windows"] for r in healthy) == int(((predictions["truth"] == CODES.index("F10")) &
+                                                              np.array(beside)).sum())
     assert all(r["abs_offset_z_p50"] <= r["abs_offset_z_p99"] for r in healthy)
