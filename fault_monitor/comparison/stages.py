@@ -219,6 +219,7 @@ def stage_seeds(settings: Settings, store: WindowStore, started: float, load: st
     lines = header(f"DCNN from {len(seeds)} random initialisations", settings, load, time.perf_counter() - started,
                    notes)
     lines += ["| protocol | runs | figure | min % | mean % | max % | physical ceiling % |", "|---" * 7 + "|"]
+    ceilings: list[str] = []   # after the table: a paragraph between two protocols' rows would split it
     for p, rs in runs.items():
         ok = [r for r in rs if r.ok]
         limit = ceiling(*(ok[0].predictions()[k] for k in ("truth", "label", "joint"))) if ok else {}
@@ -230,7 +231,8 @@ def stage_seeds(settings: Settings, store: WindowStore, started: float, load: st
             lines.append(f"| {PROTOCOL_TEXT[p]} | {len(rs)} ({len(ok)} ok) | {text} | "
                          + (f"{pct(x.min())} | {pct(x.mean())} | {pct(x.max())}" if ok else "– | – | –")
                          + f" | {bound} |")
-        lines += [""] + ceiling_lines(store, ok[0]) if ok else []
+        ceilings += ([""] + [f"{PROTOCOL_TEXT[p]}: {line}" for line in ceiling_lines(store, ok[0])]) if ok else []
+    lines += ceilings
     lines += ["", "| protocol | seed | accuracy % | balanced % | observable accuracy % | observable balanced % | "
               "epochs | best epoch | train s |", "|---|---|---|---|---|---|---|---|---|"]
     for p, rs in runs.items():
