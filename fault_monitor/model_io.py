@@ -220,6 +220,8 @@ def _read_state(path: Path, meta: dict) -> dict:
 def load_model(path: str | Path | None = None, expect_window: int | None = None) -> LoadedModel:
     """Load and verify a model; raise ModelLoadError with a precise reason otherwise."""
     path = Path(path) if path is not None else default_model_path()
+    if path.is_dir():
+        raise ModelLoadError(f"{path}: is a directory, not a model file (give the .pt file inside it)")
     if not path.is_file():
         raise ModelLoadError(f"{path}: model file not found")
     meta = _read_metadata(path)

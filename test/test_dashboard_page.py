@@ -26,7 +26,6 @@ from conftest import REPO, STARTUP_S, Processes, executable, wait_for
 from dashboard_wire import body_of, exchange, get_request, status_code, upgrade_request
 from model_fixtures import monitor_model, trained_model
 
-from fault_monitor.dashboards.incidents import SUMMARY_PERIOD_S
 from fault_monitor.dashboards.status_page_server import STATIC_DIR
 from fault_monitor.model_io import default_model_path
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
@@ -36,6 +35,7 @@ from sim_joint.robot import JOINT_NAMES
 FAULTED_JOINT, INJECTED, INJECT_AT_S = "wrist1_joint", "F7", 12.0  # after the monitor is up, so healthy first
 PAGE_LINE = re.compile(r"status page on http://127\.0\.0\.1:(\d+)/")
 SCREENSHOT = REPO / "docs" / "dashboard.png"
+INCIDENT_PERIOD_S = 2.0   # the summary line of refused connections comes within it (default 30 s)
 # A live screenshot differs on every run: rewriting the committed one would leave the tree
 # dirty after each `make test` (and every artefact stamped ".dirty"). It is written when
 # missing or when asked for; otherwise the run's screenshot goes to the test's tmp dir.
@@ -58,6 +58,7 @@ def stack(tmp_path_factory):
         # the page charts the fused signal with the coefficients of the model the monitor runs
         info = Path(model).with_suffix(".json")
         page = procs.start([executable("dashboard"), "--ros-args", "-p", "port:=0",
+                            "-p", f"incident_summary_period:={INCIDENT_PERIOD_S}",
                             *(["-p", f"model_info:={info}"] if info.is_file() else [])], env, "dashboard")
         assert wait_for(lambda: PAGE_LINE.search(Processes.output(page)) or page.poll() is not None, STARTUP_S)
         match = PAGE_LINE.search(Processes.output(page))
@@ -170,8 +171,8 @@ def test_other_sites_and_rebinding_pages_are_refused_and_counted_on_diagnostics(
     assert int(values["refused_host"]) >= 1 and int(values["refused_capacity"]) == 0
     assert "open_connections" in values and "idle_closed" in values and "protocol_errors" in values
     # The refusal, with its reason: at once if it is the server's first incident, else in the summary line
-    # that the incident log writes at most once per SUMMARY_PERIOD_S (an earlier test had the first one).
-    assert wait_for(lambda: "evil.example" in Processes.output(stack["page"]), SUMMARY_PERIOD_S + 5), \
+    # that the incident log writes at most once per incident_summary_period (an earlier test had the first one).
+    assert wait_for(lambda: "evil.example" in Processes.output(stack["page"]), INCIDENT_PERIOD_S + 5), \
         Processes.output(stack["page"])
     assert "Traceback" not in Processes.output(stack["page"])
 

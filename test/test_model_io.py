@@ -44,6 +44,12 @@ def test_missing_file(tmp_path):
         load_model(tmp_path / "nothere.pt")
 
 
+def test_directory_instead_of_file(tmp_path):
+    (tmp_path / "models").mkdir()
+    with pytest.raises(ModelLoadError, match=r"models: is a directory, not a model file"):
+        load_model(tmp_path / "models")
+
+
 def test_missing_metadata(model_path):
     metadata_path(model_path).unlink()
     with pytest.raises(ModelLoadError, match="metadata file not found"):

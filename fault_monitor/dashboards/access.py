@@ -27,6 +27,7 @@ import http
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
+from fault_monitor.dashboards.incidents import SUMMARY_PERIOD_S
 from fault_monitor.ros.params import ParamSpec, in_range
 
 LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "[::1]")
@@ -52,6 +53,9 @@ ACCESS_PARAMETERS = [
               "Add the name a reverse proxy uses", string_list("host names"), read_only=True),
     ParamSpec("max_connections", DEFAULT_MAX_CONNECTIONS, "open connections at most; more get HTTP 503 (counted "
               "on /diagnostics)", in_range(1, 10_000), read_only=True),
+    ParamSpec("incident_summary_period", SUMMARY_PERIOD_S, "seconds between the log's summary lines of refused "
+              "or cut-off connections (the first is logged at once; all are counted on /diagnostics)",
+              in_range(0.1, 3600.0), read_only=True),
 ]
 
 

@@ -70,7 +70,8 @@ class DashboardBridgeNode(ServingNode):
         policy = AccessPolicy(values["allowed_hosts"], values["allowed_origins"], int(values["max_connections"]))
         self.server = FoxgloveServer(str(values["server_name"]), int(values["port"]), self.get_logger(),
                                      serve_sdk=bool(values["serve_sdk_clients"]), policy=policy,
-                                     max_client_buffer=int(float(values["max_client_buffer_mb"]) * 2**20))
+                                     max_client_buffer=int(float(values["max_client_buffer_mb"]) * 2**20),
+                                     incident_period_s=float(values["incident_summary_period"]))
         self._advertised: dict[str, tuple[int, str]] = {}      # topic -> (channel id, type)
         self._readers: dict[str, RawReader] = {}
         self._past_overflows = 0    # of readers dropped since

@@ -74,7 +74,8 @@ class DashboardNode(ServingNode):
         policy = AccessPolicy(values["allowed_hosts"], (), int(values["max_connections"]))
         self.page = StatusPageServer(self.live, int(values["port"]), self.get_logger(), policy=policy,
                                      update_period_s=1.0 / float(values["update_rate_hz"]),
-                                     sample_period_s=1.0 / float(values["fused_rate_hz"]))
+                                     sample_period_s=1.0 / float(values["fused_rate_hz"]),
+                                     incident_period_s=float(values["incident_summary_period"]))
         self._label_subscription = None
         self._readers: dict[str, RawReader] = {}
         self.serve(self.page)
