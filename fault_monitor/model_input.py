@@ -39,7 +39,7 @@ TARGET_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std",
 CONTEXT_SIGNALS = ("offset_single", "gain_single", "frozen")   # every joint's, rotated so the target leads
 WINDOW_FEATURES = ("actuator_gain", "actuator_gain_z", "actuator_offset_z")   # per window, actuator_fit()
 STREAMS_NEEDED = {"residual": ("q_sensor", "v_sensor", "tau_meas", "q_ref", "tau_cmd", "r_m", "jump", "offset",
-                               "offset_std", "gain", "gain_std", "offset_single", "gain_single"),
+                               "offset_std", "gain", "gain_std", "offset_single", "gain_single", "misfit"),
                   "fused": ("q_sensor", "q_ref", "tau_meas"), "two_channel": ("q_sensor", "q_ref", "tau_meas")}
 
 
@@ -114,8 +114,8 @@ class InputSpec:
         out[..., 2, :] = streams["q_sensor"] - streams["q_ref"]
         for c, name in enumerate(("jump", "r_m", "offset_std", "gain_std"), start=3):
             out[..., c, :] = streams[name]
-        out[..., 7, :] = streams["offset"] / streams["offset_std"]
-        out[..., 8, :] = streams["gain"] / streams["gain_std"]
+        out[..., 7, :] = streams["offset"] / (streams["offset_std"] * streams["misfit"])
+        out[..., 8, :] = streams["gain"] / (streams["gain_std"] * streams["misfit"])
         out[..., 9, :] = streams["offset_single"]
         out[..., 10, :] = streams["gain_single"]
         out[..., 11, :] = streams["v_sensor"] == 0.0   # a frozen encoder's velocity is exactly zero

@@ -50,7 +50,8 @@ SAMPLE_PERIOD_S = 1e-3
 DEFAULT_BANDWIDTH = 50.0            # 1/s: the residual filter's bandwidth (8 Hz)
 JACOBIAN_EVERY = 10                 # samples between evaluations of the dynamics' Jacobian
 WARM_UP_SAMPLES = 60                # three filter time constants before a residual counts
-RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single")
+RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single",
+                   "misfit")
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,14 @@ offset on a joint whose angle does not enter the dynamics) keeps its estimate at
 standard error at the prior: the estimator itself reports what it cannot see. Fitting all
 joints together is what stops a neighbour's fault being read as this joint's (their
 regressors overlap through the inertia and gravity coupling).
+
+The standard errors assume the fit's small-error model holds. A gross fault (a frozen
+encoder, a large gain) breaks it: its residual is far from linear in the parameters, the
+fit's reduced chi-square rises by orders of magnitude, and every other joint's estimate
+moves by many of its nominal standard errors. With `misfit_scaling` the estimator reports
+`misfit` = sqrt(max(1, reduced chi-square)) of the same weighted fit (1 while the model
+holds: healthy, actuator and small sensor faults), by which the z-scores are deflated, so
+a healthy joint beside a failed sensor no longer shows a 100-sigma "offset".
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ class EstimatorConfig:
     offset_prior: float = math.radians(5.0)   # prior standard deviation of an offset, rad
     gain_prior: float = 0.5                   # prior standard deviation of kappa
     solve_every: int = 10
+    misfit_scaling: bool = False              # deflate z-scores by the fit's misfit (models before it: off)
 
     def __post_init__(self) -> None:
         if not (self.time_constant_s > SAMPLE_PERIOD_S and math.isfinite(self.time_constant_s)):
@@ -43,12 +52,15 @@ class EstimatorConfig:
 
     def to_dict(self) -> dict:
         return {"time_constant_s": self.time_constant_s, "offset_prior": self.offset_prior,
-                "gain_prior": self.gain_prior, "solve_every": self.solve_every}
+                "gain_prior": self.gain_prior, "solve_every": self.solve_every, "misfit_scaling": self.misfit_scaling}
 
     @classmethod
     def from_dict(cls, d: dict) -> "EstimatorConfig":
+        misfit_scaling = d.get("misfit_scaling", False)
+        if not isinstance(misfit_scaling, bool):
+            raise ValueError(f"estimator misfit_scaling must be true or false, got {misfit_scaling!r}")
         return cls(float(d["time_constant_s"]), float(d["offset_prior"]), float(d["gain_prior"]),
-                   int(d["solve_every"]))
+                   int(d["solve_every"]), misfit_scaling)
 
 
 @dataclass
@@ -57,7 +69,10 @@ class SensorEstimates:
 
     Also each single-fault hypothesis's signed z-score (offset_single, gain_single: the fit
     with that one parameter alone, whose square is the hypothesis's likelihood-ratio statistic:
-    the largest one names the joint, where the joint fit can split a fault between neighbours).
+    the largest one names the joint, where the joint fit can split a fault between neighbours),
+    and `misfit`, the factor every z-score is to be divided by (1 without misfit_scaling; the
+    same for all joints, kept per joint so that it travels like the other streams). The
+    standard errors are the fit's information alone: observability.py reads them.
     """
 
     offset: np.ndarray
@@ -66,6 +81,7 @@ class SensorEstimates:
     gain_std: np.ndarray
     offset_single: np.ndarray
     gain_single: np.ndarray
+    misfit: np.ndarray
 
 
 class SensorFaultEstimator:
@@ -85,7 +101,9 @@ class SensorFaultEstimator:
         self.samples = 0
         self._info = np.zeros((n, n))
         self._rhs = np.zeros(n)
-        self._held = (np.zeros(n), self._prior_std.copy())
+        self._energy = 0.0          # weighted sum of squared residuals
+        self._rows = 0.0            # weighted number of residual rows
+        self._held = (np.zeros(n), self._prior_std.copy(), 1.0)
 
     def update(self, offset_regressor: np.ndarray, gain_regressor: np.ndarray, residual: np.ndarray
                ) -> SensorEstimates:
@@ -97,25 +115,42 @@ class SensorFaultEstimator:
         mu = self._mu
         info, _ = lfilter([1.0], [1.0, -mu], info, axis=0, zi=(mu * self._info.reshape(1, -1)))
         rhs, _ = lfilter([1.0], [1.0, -mu], rhs, axis=0, zi=(mu * self._rhs)[None, :])
+        scaled = self.config.misfit_scaling
+        if scaled:
+            energy, _ = lfilter([1.0], [1.0, -mu], np.einsum("ti,ti->t", residual, residual), zi=[mu * self._energy])
+            active = j * np.any(residual != 0.0, axis=1)    # warm-up rows carry no weight (residuals.py)
+            rows, _ = lfilter([1.0], [1.0, -mu], active.astype(np.float64), zi=[mu * self._rows])
         every = self.config.solve_every
         due = np.flatnonzero((self.samples + np.arange(t)) % every == 0)
         theta = np.empty((t, 2 * j))
         std = np.empty((t, 2 * j))
+        misfit = np.empty(t)
         diagonal = info.reshape(t, 2 * j, 2 * j)[:, np.arange(2 * j), np.arange(2 * j)] + np.diag(self._ridge)
         single = rhs / np.sqrt(diagonal)
         if due.size:
-            cov = np.linalg.inv(info[due].reshape(-1, 2 * j, 2 * j) + self._ridge)
+            fisher = info[due].reshape(-1, 2 * j, 2 * j)
+            cov = np.linalg.inv(fisher + self._ridge)
             solved = np.einsum("kab,kb->ka", cov, rhs[due])
             solved_std = np.sqrt(np.einsum("kaa->ka", cov))
+            solved_misfit = np.ones(due.size)
+            if scaled:  # weighted residual sum of squares of the fit: e - 2 theta.b + theta.P.theta
+                rss = energy[due] - 2.0 * np.einsum("ka,ka->k", solved, rhs[due]) \
+                    + np.einsum("ka,kab,kb->k", solved, fisher, solved)
+                dof = np.maximum(rows[due] - 2 * j, 1.0)
+                solved_misfit = np.sqrt(np.maximum(1.0, rss / dof))
         previous = 0
-        held_theta, held_std = self._held
+        held_theta, held_std, held_misfit = self._held
         for k, row in enumerate(due):  # sample-and-hold between solves
-            theta[previous:row], std[previous:row] = held_theta, held_std
-            held_theta, held_std = solved[k], solved_std[k]
+            theta[previous:row], std[previous:row], misfit[previous:row] = held_theta, held_std, held_misfit
+            held_theta, held_std, held_misfit = solved[k], solved_std[k], solved_misfit[k]
             previous = row
-        theta[previous:], std[previous:] = held_theta, held_std
-        self._held = (held_theta, held_std)
+        theta[previous:], std[previous:], misfit[previous:] = held_theta, held_std, held_misfit
+        self._held = (held_theta, held_std, held_misfit)
         self._info = info[-1].reshape(2 * j, 2 * j).copy()
         self._rhs = rhs[-1].copy()
+        if scaled:
+            self._energy, self._rows = float(energy[-1]), float(rows[-1])
         self.samples += t
-        return SensorEstimates(theta[:, :j], std[:, :j], theta[:, j:], std[:, j:], single[:, :j], single[:, j:])
+        misfit = np.repeat(misfit[:, None], j, axis=1)
+        return SensorEstimates(theta[:, :j], std[:, :j], theta[:, j:], std[:, j:], single[:, :j] / misfit,
+                               single[:, j:] / misfit, misfit)

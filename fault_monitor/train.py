@@ -32,6 +32,7 @@ from fault_monitor.model_input import KINDS, InputSpec
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.output_paths import prepare_file
 from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
+from fault_monitor.sensor_estimator import EstimatorConfig
 from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation
 from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
 
@@ -82,20 +83,22 @@ def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
                    gain_floor=tuple(float(x) for x in np.percentile(gains, 99, axis=0).round(3)))
 
 
-def input_spec(dataset: Dataset, kind: str, context: bool) -> InputSpec:
+def input_spec(dataset: Dataset, kind: str, context: bool, misfit_scaling: bool = False) -> InputSpec:
     joints = len(dataset.header.get("joint_names", ())) or 6
     if kind == "residual":
+        residual = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=misfit_scaling))
         return InputSpec(kind="residual", context=context, joints=joints,
-                         residual=calibrate_residual_noise(dataset))
+                         residual=calibrate_residual_noise(dataset, residual))
     return InputSpec(kind=kind, context=context, joints=joints, fusion=Fusion(mode=kind))
 
 
 def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = DEFAULT_HOP, kind: str = "residual",
                context: bool = True, config: TrainConfig = TrainConfig(),
-               command_dropout: float = DEFAULT_COMMAND_DROPOUT, command: str = "") -> dict:
+               command_dropout: float = DEFAULT_COMMAND_DROPOUT, command: str = "", misfit_scaling: bool = False
+               ) -> dict:
     """Train, score on the test split, save; returns the metadata written."""
     dataset = Dataset(data)
-    spec = input_spec(dataset, kind, context)
+    spec = input_spec(dataset, kind, context, misfit_scaling)
     observability = calibrate_observability(dataset, spec, window)
     windows = build_windows(dataset, window, hop, spec, split_seed=config.seed,
                             command_dropout=command_dropout if kind == "residual" else 0.0,
@@ -122,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="classify each joint with every joint's signals in view (model_input.py)")
     parser.add_argument("--command-dropout", type=float, default=DEFAULT_COMMAND_DROPOUT,
                         help="share of training windows without /joint_commands (residual input)")
+    parser.add_argument("--misfit-scaling", action=argparse.BooleanOptionalAction, default=False,
+                        help="deflate the sensor estimator's z-scores by its fit's misfit (sensor_estimator.py)")
     defaults = TrainConfig()
     for name, value in defaults.to_dict().items():
         if name == "progress":
@@ -139,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         prepare_file(args.out, "--out")   # before the training, not after it
         meta = train_dcnn(args.data, args.out, args.window, args.hop, args.kind, args.context, config,
-                          args.command_dropout, command="train " + " ".join(sys.argv[1:] if argv is None else argv))
+                          args.command_dropout, command="train " + " ".join(sys.argv[1:] if argv is None else argv),
+                          misfit_scaling=args.misfit_scaling)
     except (DatasetError, FloatingPointError, ValueError) as exc:   # OutputPathError is a ValueError
         print(f"train: {exc}", file=sys.stderr)
         return 2

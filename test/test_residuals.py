@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from fault_monitor.labels import get_label
-from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualFilter
+from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
+from fault_monitor.sensor_estimator import EstimatorConfig
 from sim_joint.faults import nominal_fault
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, ScheduledFault, SimConfig
@@ -21,21 +22,50 @@ def robot():
     return build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=1.5))
 
 
-def run(robot, code=None, joint=0, seed=1):
+MISFIT_SCALED = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=True))
+
+
+def run(robot, code=None, joint=0, seed=1, config=ResidualConfig()):
     schedule = [] if code is None else [ScheduledFault(ONSET / 1000, joint, nominal_fault(
         get_label(code), float(robot.torque_limit[joint])))]
     out = ArmSimulator(SimConfig(payload_kg=1.5, seed=seed), schedule=schedule).run(5000)
-    return out, ResidualFilter(robot).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
+    return out, ResidualFilter(robot, config).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
 
 
-def test_blocks_of_any_size_give_the_same_residuals(robot):
-    out, whole = run(robot, "F2", 2)
-    f = ResidualFilter(robot)
+@pytest.mark.parametrize("config", [ResidualConfig(), MISFIT_SCALED], ids=["plain", "misfit_scaled"])
+def test_blocks_of_any_size_give_the_same_residuals(robot, config):
+    out, whole = run(robot, "F3", 2, config=config)
+    f = ResidualFilter(robot, config)
     parts = [f.process(out["q_sensor"][s:s + 37], out["v_sensor"][s:s + 37], out["tau_meas"][s:s + 37])
              for s in range(0, 5000, 37)]
-    for name in ("r_m", "jump", "offset", "offset_std", "gain", "gain_std"):
+    for name in ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single", "misfit"):
         assert np.array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name)), name
     assert not whole.valid[:WARM_UP_SAMPLES].any() and whole.valid[WARM_UP_SAMPLES:].all()
+
+
+def test_without_misfit_scaling_the_misfit_is_one(robot):
+    _, b = run(robot, "F3", 2)
+    assert np.array_equal(b.misfit, np.ones_like(b.misfit))
+
+
+@pytest.mark.parametrize("code", [None, "F2", "F4", "F6"])
+def test_the_misfit_stays_at_one_while_the_small_error_model_holds(robot, code):
+    """Healthy, actuator faults and a small sensor offset: the fit explains r_m, nothing is deflated."""
+    _, b = run(robot, code, 2, config=MISFIT_SCALED)
+    assert b.misfit.min() == 1.0 and b.misfit[STEADY].mean() < 1.2
+
+
+def test_a_frozen_encoder_deflates_its_neighbours_offset_z(robot):
+    """A gross sensor fault breaks the fit; without the misfit a healthy neighbour reads as a 1000-sigma offset."""
+    _, plain = run(robot, "F3", 2)
+    _, scaled = run(robot, "F3", 2, config=MISFIT_SCALED)
+    assert scaled.misfit[STEADY].min() > 50
+    raw_z = np.abs(plain.offset[STEADY] / plain.offset_std[STEADY]).mean(axis=0)
+    deflated_z = np.abs(scaled.offset[STEADY] / (scaled.offset_std[STEADY] * scaled.misfit[STEADY])).mean(axis=0)
+    neighbours = [1, 3, 4]
+    assert raw_z[neighbours].min() > 300 and deflated_z[neighbours].max() < 0.02 * raw_z[neighbours].min()
+    np.testing.assert_array_equal(scaled.offset_std, plain.offset_std)   # observability reads the information alone
+    np.testing.assert_allclose(scaled.offset_single * scaled.misfit, plain.offset_single)
 
 
 def test_healthy_arm_leaves_the_model_residual_at_noise_level(robot):
@@ -83,3 +113,13 @@ def test_robot_model_changes_the_residual(robot):
     wrong = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=0.0))
     b = ResidualFilter(wrong).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
     assert np.abs(b.r_m[STEADY].mean(axis=0)).max() > 0.1
+
+
+def test_misfit_scaling_travels_in_the_model_metadata_and_older_models_read_as_off():
+    assert ResidualConfig.from_dict(MISFIT_SCALED.to_dict()) == MISFIT_SCALED
+    older = ResidualConfig().to_dict()
+    del older["estimator"]["misfit_scaling"]          # metadata written before the option existed
+    assert ResidualConfig.from_dict(older).estimator.misfit_scaling is False
+    older["estimator"]["misfit_scaling"] = "yes"
+    with pytest.raises(ValueError, match="misfit_scaling must be true or false, got 'yes'"):
+        ResidualConfig.from_dict(older)
