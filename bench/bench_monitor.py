@@ -45,7 +45,7 @@ from common import BIN, Domain, cpu_seconds, load_average, print_table, rss_mb, 
 
 from fault_monitor.labels import FAULTS
 from fault_monitor.model_input import InputSpec
-from fault_monitor.model_io import LoadedModel, default_model_path, load_model
+from fault_monitor.model_io import MAX_ALPHA, LoadedModel, default_model_path, load_model
 from fault_monitor.observability import ambiguity_set, hidden_modes
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import encode_joint_states, feed_arrays
@@ -483,6 +483,8 @@ def main() -> None:
     parser.add_argument("--healthy-minutes", type=float, default=10.0)
     parser.add_argument("--onsets-per-class", type=int, default=6)
     parser.add_argument("--model", default=str(default_model_path()), help="model .pt (default: the shipped one)")
+    parser.add_argument("--alpha", type=float, default=None,
+                        help="operating point: the class prior to this power (default: the model's own)")
     parser.add_argument("--baseline-tree", default="", help="a directory holding another version's fault_monitor/ "
                         "and sim_joint/ (git archive <commit> fault_monitor sim_joint models | tar -x -C DIR): its "
                         "monitor is measured beside this checkout's, events executor, same run")
@@ -491,8 +493,12 @@ def main() -> None:
     parser.add_argument("--skip-live", action="store_true", help="only the offline figures (3)")
     parser.add_argument("--skip-offline", action="store_true", help="only the live and in-process figures (1, 2)")
     args = parser.parse_args()
+    if args.alpha is not None and not 0.0 <= args.alpha <= MAX_ALPHA:   # NaN fails too
+        parser.error(f"--alpha must lie in [0, {MAX_ALPHA:g}], got {args.alpha}")
     suffix = f"_{args.tag}" if args.tag else ""
     model = load_model(args.model)
+    if args.alpha is not None:
+        model.set_alpha(args.alpha)
     model.use_backend(threads=1)
     meta = {"model": model.model_id, "model_path": str(model.path), "input": model.spec.kind, "window": model.window,
             "backend": model.backend.describe(), "cpus": os.cpu_count()}

@@ -27,7 +27,7 @@ from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import HEALTHY
 from fault_monitor.metrics import (confusion_table, hidden_share_by_joint, hidden_share_table, observability_summary,
                                    per_class_table, plot_confusion, script_lines, summarize)
-from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model, probabilities
+from fault_monitor.model_io import MAX_ALPHA, LoadedModel, ModelLoadError, load_model, probabilities
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 
@@ -93,15 +93,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hop", type=int, default=64)
     parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json, confusion.{md,png}")
     parser.add_argument("--raw", action="store_true", help="the network's own softmax, without the operating point")
+    parser.add_argument("--alpha", type=float, default=None,
+                        help="operating point: the class prior to this power, in [0, 4] (default: the model's own)")
     parser.add_argument("--no-commands", action="store_true",
                         help="score the sensor-side diagnosis: every window without /joint_commands")
     args = parser.parse_args(argv)
     if args.hop < 1:
         parser.error("--hop must be >= 1")
+    if args.alpha is not None and not 0.0 <= args.alpha <= MAX_ALPHA:   # NaN fails too
+        parser.error(f"--alpha must lie in [0, {MAX_ALPHA:g}], got {args.alpha}")
+    if args.alpha is not None and args.raw:
+        parser.error("--raw is --alpha 0: give one of them")
     try:
         if args.out:
             prepare_directory(args.out, "--out", create=False)   # refused before the evaluation, not after it
         model = load_model(args.model)
+        if args.alpha is not None:
+            model.set_alpha(args.alpha)
         summary, _, _ = evaluate(model, args.data, args.split, args.hop, operating_point=not args.raw,
                                  commands=not args.no_commands)
     except (ModelLoadError, DatasetError, OutputPathError) as exc:

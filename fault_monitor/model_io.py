@@ -35,6 +35,7 @@ ARCHITECTURES = {"DCNN": DCNN}
 MAX_WINDOW = 16384          # 16 s at 1 kHz: beyond this a window is a mistake, not a choice
 MAX_CHANNELS = 1024
 MAX_JOINTS = 64
+MAX_ALPHA = 4.0            # operating point: the class prior to at most this power
 
 
 class ModelLoadError(RuntimeError):
@@ -88,6 +89,19 @@ class LoadedModel:
     @property
     def joint_names(self) -> list[str]:
         return list(self.meta.get("joint_names") or [])
+
+    def set_alpha(self, alpha: float) -> None:
+        """Move the operating point to the class prior to the power `alpha` (0: the raw network).
+
+        alpha trades fault recall against labels on healthy joints (models/README.md: the
+        measured trade); the model's metadata carries the one chosen at training.
+        """
+        point = self.meta.get("operating_point")
+        if not point:
+            raise ModelLoadError(f"{self.path}: no operating_point (class prior) in its metadata to re-weight by")
+        moved = {**point, "alpha": float(alpha)}
+        self.log_prior = _log_prior(moved, metadata_path(self.path))
+        self.meta = {**self.meta, "operating_point": moved}
 
     def logits(self, x: np.ndarray) -> np.ndarray:
         if self.backend is not None:
@@ -191,8 +205,8 @@ def _log_prior(point: object, where: Path) -> np.ndarray | None:
     if prior.shape != (NUM_CLASSES,) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
         raise ModelLoadError(f"{where}: operating_point.class_prior needs {NUM_CLASSES} finite values > 0, "
                              f"got {prior.tolist()}"[:300])
-    if not (math.isfinite(alpha) and 0.0 <= alpha <= 4.0):
-        raise ModelLoadError(f"{where}: operating_point.alpha = {alpha} outside [0, 4]")
+    if not (math.isfinite(alpha) and 0.0 <= alpha <= MAX_ALPHA):
+        raise ModelLoadError(f"{where}: operating_point.alpha = {alpha} outside [0, {MAX_ALPHA:g}]")
     return alpha * np.log(prior / prior.sum())
 
 

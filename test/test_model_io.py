@@ -152,3 +152,46 @@ def test_evaluate_refuses_an_out_below_a_file_before_evaluating(tmp_path, capsys
     assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / "a_file" / "eval")]) == 2
     err = capsys.readouterr().err
     assert "--out" in err and "a_file is a file, not a directory" in err and "not_read" not in err, err
+
+
+PRIOR = [0.02] * 9 + [0.82]
+
+
+def test_set_alpha_moves_the_operating_point(model_path):
+    edit_metadata(model_path, operating_point={"class_prior": PRIOR, "alpha": 0.75})
+    model = load_model(model_path)
+    x = np.random.default_rng(1).standard_normal((4, model.spec.channels, 256)).astype(np.float32)
+    at_model = model.predict_proba(x)
+    model.set_alpha(0.0)
+    np.testing.assert_allclose(model.predict_proba(x), model.predict_proba(x, operating_point=False))
+    model.set_alpha(0.75)
+    np.testing.assert_allclose(model.predict_proba(x), at_model)
+    model.set_alpha(2.0)   # a larger power favours the frequent class
+    assert (model.predict_proba(x)[:, -1] > at_model[:, -1]).all()
+    assert model.meta["operating_point"]["alpha"] == 2.0
+
+
+@pytest.mark.parametrize("alpha", [-0.1, 4.5, float("nan")])
+def test_set_alpha_refuses_a_power_outside_the_range(model_path, alpha):
+    edit_metadata(model_path, operating_point={"class_prior": PRIOR, "alpha": 0.75})
+    model = load_model(model_path)
+    with pytest.raises(ModelLoadError, match=r"operating_point.alpha = .* outside \[0, 4\]"):
+        model.set_alpha(alpha)
+
+
+def test_set_alpha_needs_a_class_prior(model_path):
+    with pytest.raises(ModelLoadError, match="no operating_point"):
+        load_model(model_path).set_alpha(0.5)
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--alpha", "nan"], "--alpha must lie in [0, 4], got nan"),
+    (["--alpha", "-1"], "--alpha must lie in [0, 4], got -1.0"),
+    (["--alpha", "0.5", "--raw"], "--raw is --alpha 0: give one of them"),
+])
+def test_evaluate_refuses_a_bad_alpha_before_reading_anything(tmp_path, capsys, args, expected):
+    from fault_monitor.evaluate import main
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--data", str(tmp_path / "not_read"), *args])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and expected in err and "not_read" not in err, err

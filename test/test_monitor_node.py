@@ -1,5 +1,6 @@
 """The monitor node over real DDS: the /fault_label contract, /diagnostics, STALE, bad input, refusals."""
 
+import json
 import subprocess
 import time
 
@@ -18,7 +19,9 @@ from sensor_msgs.msg import JointState
 from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
 
 from fault_monitor.ros.stamps import level_int, time_ns, to_time
+from fault_monitor.model_io import MAX_ALPHA
 from fault_monitor.ros.monitor_node import MonitorNode
+from fault_monitor.ros.monitor_parameters import ALPHA_RANGE
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
 
@@ -252,3 +255,27 @@ def test_bad_parameter_at_startup_is_refused(ros_env, model_file):
 def test_help():
     result = subprocess.run([executable("monitor"), "--help"], capture_output=True, text=True, timeout=STARTUP_S)
     assert result.returncode == 0 and "confidence_threshold" in result.stdout
+
+
+def test_operating_point_alpha_moves_the_models_operating_point(rclpy_context, tmp_path):
+    path = write_untrained_model(tmp_path / "m.pt")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    model_alpha = Harness(rclpy_context, path)
+    raw = Harness(rclpy_context, path, operating_point_alpha=0.0)
+    try:
+        assert model_alpha.monitor.pipeline.model.meta["operating_point"]["alpha"] == 0.75
+        assert raw.monitor.pipeline.model.meta["operating_point"]["alpha"] == 0.0
+        assert not raw.monitor.pipeline.model.log_prior.any()
+    finally:
+        model_alpha.close()
+        raw.close()
+    assert ALPHA_RANGE.high == MAX_ALPHA     # the parameter's range is the one load_model accepts
+
+
+def test_operating_point_alpha_on_a_model_without_one_is_refused_at_startup(ros_env, model_file):
+    result = run_monitor(["-p", f"model_path:={model_file}", "-p", "operating_point_alpha:=0.5"], ros_env)
+    assert result.returncode == 2 and "no operating_point" in result.stderr and "Traceback" not in result.stderr
+    above = run_monitor(["-p", f"model_path:={model_file}", "-p", "operating_point_alpha:=9.0"], ros_env)
+    assert above.returncode == 2 and "operating_point_alpha" in above.stderr and "Traceback" not in above.stderr

@@ -8,12 +8,13 @@ import time
 
 import pytest
 
-from conftest import REPO, STARTUP_S, executable, wait_for
+from conftest import REPO, STARTUP_S, executable, load_script, wait_for
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import HEALTHY
 from fault_monitor.model_io import load_model
 from sim_joint.generate_dataset import generate
+from sim_joint.robot import JOINT_NAMES
 
 UNSEEN_SEED = 20261212  # never used to generate training data (the shipped model: seed 1)
 UNSEEN_EPISODES = 30
@@ -122,3 +123,35 @@ def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
     others = {l.code for t, lab in after for j, l in lab.items() if j != fault_joint and l is not None}
     assert others == {"F10"}, f"bystanders labelled {others - {'F10'}}"
     assert any(all(level_int(s.level) == 3 for s in m.status) for m in labels[-20:]), "no STALE after the stop"
+
+
+@pytest.fixture
+def offset_episodes(monkeypatch):
+    monkeypatch.syspath_prepend(str(REPO / "bench"))   # the bench scripts import their common.py
+    return load_script(REPO / "bench" / "offset_episodes.py")
+
+
+def test_offset_episodes_accounts_for_every_offset_window(model, unseen, offset_episodes):
+    """bench/offset_episodes.py: one row per F2 episode, its windows and observable recall as evaluate scores them."""
+    bench = offset_episodes
+    rows = bench.episode_rows(REPO / "models" / "dcnn.pt", unseen, 128)
+    _, windows, predicted = evaluate(model, unseen, split="all", hop=128)
+    offset = windows.truth == bench.OFFSET
+    observable = offset & (windows.label == bench.OFFSET)
+    assert rows and sum(r["windows"] for r in rows) == int(offset.sum())
+    assert sum(r["observable"] for r in rows) == int(observable.sum())
+    right = sum(round(r["observable recall %"] * r["observable"] / 100) for r in rows if r["observable"])
+    assert right == int((predicted[observable] == bench.OFFSET).sum())
+    assert all(r["model"] == model.model_id and r["joint"] in JOINT_NAMES for r in rows)
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--data", "{tmp}/none"], "none: no dataset.json"),
+    (["--data", "{unseen}", "--models", "{tmp}/none.pt"], "none.pt: model file not found"),
+    (["--hop", "0"], "--hop must be >= 1"),
+])
+def test_offset_episodes_refuses_bad_input_by_name(tmp_path, capsys, unseen, offset_episodes, args, expected):
+    with pytest.raises(SystemExit) as exit_info:
+        offset_episodes.main([a.format(tmp=tmp_path, unseen=unseen) for a in args])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, err

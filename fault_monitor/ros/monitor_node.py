@@ -69,6 +69,8 @@ class MonitorNode(Node):
             raise StartupError(str(exc)) from None
         try:
             model = load_model(values["model_path"] or str(default_model_path()))
+            if float(values["operating_point_alpha"]) >= 0.0:    # negative: the model's own
+                model.set_alpha(float(values["operating_point_alpha"]))
         except ModelLoadError as exc:
             raise StartupError(f"model: {exc}") from None
         try:

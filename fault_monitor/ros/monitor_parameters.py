@@ -27,9 +27,15 @@ def _per_joint(value: object) -> str | None:
     return None
 
 
+MODEL_ALPHA = -1.0   # operating_point_alpha below 0: keep the model's own operating point
+ALPHA_RANGE = in_range(MODEL_ALPHA, 4.0)   # 4: model_io.MAX_ALPHA (test_monitor_node checks they agree)
+
 PARAMETERS = [
     ParamSpec("model_path", "", "classifier model (.pt with its .json beside it); empty: the shipped "
               "models/dcnn.pt", read_only=True),
+    ParamSpec("operating_point_alpha", MODEL_ALPHA, "labels weigh the classes by their prior to this power: "
+              "lower finds more faults sooner, and labels healthy neighbours of a fault more often (models/README.md: "
+              "the measured trade); 0: the raw network; negative: the model's own", ALPHA_RANGE, read_only=True),
     ParamSpec("joints", DEFAULT_JOINTS, "joints to monitor, in the model's joint order", _joint_list, True),
     ParamSpec("joint_states_topic", "joint_states", "sensor stream (position = sensor, velocity, effort = torque)",
               read_only=True),

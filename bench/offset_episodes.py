@@ -1,0 +1,93 @@
+"""Sensor offsets (F2) episode by episode: how large the estimator's trace is, and what the DCNN says.
+
+    .venv/bin/python bench/offset_episodes.py --data data/unseen                       # the shipped model
+    .venv/bin/python bench/offset_episodes.py --data data/unseen --models models/dcnn.pt other.pt
+
+For every episode of the dataset whose truth is a sensor offset, scored exactly as
+`evaluate --split all --hop 64` scores it (fault_monitor.evaluate, the model's operating
+point), one row per model: the faulted joint, the offset |f_b|, the episode's fault windows
+and how many of them are observable (observability.py finds no twin), the median over those
+windows of the window-mean |offset z| (the estimator's offset over its standard error, the
+DCNN's own input channel) and of |f_b| / offset_std (what it would be without noise), the
+recall on the observable windows and what all its fault windows were called. An offset is a
+classifier's miss, not the physics', where its trace stands far above what a healthy joint
+shows (results/offset_evidence.md: a 99th percentile of 5.3 in healthy episodes) and the
+windows are still called healthy. Writes results/offset_episodes.csv/.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import REPO, print_table, write_results
+
+from fault_monitor.dataset import Dataset
+from fault_monitor.evaluate import evaluate
+from fault_monitor.labels import CODES
+from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
+from fault_monitor.observability import SIGNAL
+
+OFFSET = CODES.index("F2")
+
+
+def episode_rows(model_path: Path, data: Path, hop: int) -> list[dict]:
+    """One row per F2 episode of `data`, scored by the model at `model_path`."""
+    model = load_model(model_path)
+    _, windows, predicted = evaluate(model, data, hop=hop)
+    names = list(Dataset(data).header.get("joint_names", [])) or [str(j) for j in range(6)]
+    rows = []
+    offsets = np.flatnonzero(windows.truth == OFFSET)
+    for episode in sorted(set(windows.episode[offsets].tolist())):
+        pick = offsets[windows.episode[offsets] == episode]
+        signals = windows.joint_signals(pick)
+        z = np.abs(signals[:, SIGNAL["offset_z"]].mean(axis=-1))
+        std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
+        size = windows.sizes[pick, 0]
+        observable = windows.label[pick] == OFFSET          # the training target is the truth: no twin
+        said = predicted[pick]
+        calls = np.bincount(said, minlength=len(CODES))
+        rows.append({
+            "model": model.model_id, "episode": int(episode), "joint": names[int(windows.joint[pick[0]])],
+            "offset deg": round(float(np.degrees(size[0])), 2), "windows": int(pick.size),
+            "observable": int(observable.sum()),
+            "median abs(offset z)": round(float(np.median(z[observable])), 1) if observable.any() else "",
+            "median size/std": round(float(np.median(size[observable] / std[observable])), 1)
+            if observable.any() else "",
+            "observable recall %": round(100.0 * float((said[observable] == OFFSET).mean()), 1)
+            if observable.any() else "",
+            "called": " ".join(f"{CODES[c]}:{n}" for c, n in enumerate(calls) if n)})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="offset_episodes", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, default=REPO / "data/unseen", help="dataset directory")
+    parser.add_argument("--models", type=Path, nargs="+", default=[default_model_path()])
+    parser.add_argument("--hop", type=int, default=64)
+    args = parser.parse_args(argv)
+    if args.hop < 1:
+        parser.error("--hop must be >= 1")
+    if not (args.data / "dataset.json").is_file():
+        parser.error(f"--data {args.data}: no dataset.json (make it with `make evaluate` or generate_dataset)")
+    started = time.perf_counter()
+    rows = []
+    for path in args.models:
+        try:
+            rows += episode_rows(path, args.data, args.hop)
+        except ModelLoadError as exc:
+            parser.error(f"--models: {exc}")
+    if not rows:
+        parser.error(f"--data {args.data}: no sensor-offset (F2) episode in it")
+    print_table(rows)
+    write_results("offset_episodes", rows, {"data": str(args.data), "hop": args.hop,
+                                            "seconds": round(time.perf_counter() - started)})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
