@@ -43,9 +43,9 @@ import numpy as np
 
 from common import BIN, Domain, cpu_seconds, load_average, print_table, rss_mb, start, stop, write_results
 
-from fault_monitor.labels import FAULTS
+from fault_monitor.labels import FAULTS, MAX_ALPHA
 from fault_monitor.model_input import InputSpec
-from fault_monitor.model_io import MAX_ALPHA, LoadedModel, default_model_path, load_model
+from fault_monitor.model_io import LoadedModel, default_model_path, load_model
 from fault_monitor.observability import ambiguity_set, hidden_modes
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import encode_joint_states, feed_arrays

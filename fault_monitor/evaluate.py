@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from fault_monitor.dataset import Dataset, DatasetError
-from fault_monitor.labels import HEALTHY
+from fault_monitor.labels import HEALTHY, MAX_ALPHA
 from fault_monitor.metrics import (confusion_table, hidden_share_by_joint, hidden_share_table, observability_summary,
                                    per_class_table, plot_confusion, script_lines, summarize)
-from fault_monitor.model_io import MAX_ALPHA, LoadedModel, ModelLoadError, load_model, probabilities
+from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model, probabilities
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 

@@ -61,6 +61,7 @@ LABELS: tuple[FaultLabel, ...] = (
     FaultLabel("F10", "healthy", _H, _H),
 )
 NUM_CLASSES = len(LABELS)
+MAX_ALPHA = 4.0     # the operating point weighs the classes by their prior to at most this power
 HEALTHY = LABELS[-1]
 FAULTS = tuple(label for label in LABELS if label.is_fault)
 CODES = tuple(label.code for label in LABELS)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
-from fault_monitor.labels import NUM_CLASSES, label_set_signature
+from fault_monitor.labels import MAX_ALPHA, NUM_CLASSES, label_set_signature
 from fault_monitor.model_input import InputSpec, spec_from_metadata
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.resources import share_path
@@ -35,7 +35,6 @@ ARCHITECTURES = {"DCNN": DCNN}
 MAX_WINDOW = 16384          # 16 s at 1 kHz: beyond this a window is a mistake, not a choice
 MAX_CHANNELS = 1024
 MAX_JOINTS = 64
-MAX_ALPHA = 4.0            # operating point: the class prior to at most this power
 
 
 class ModelLoadError(RuntimeError):

@@ -19,9 +19,7 @@ from sensor_msgs.msg import JointState
 from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
 
 from fault_monitor.ros.stamps import level_int, time_ns, to_time
-from fault_monitor.model_io import MAX_ALPHA
 from fault_monitor.ros.monitor_node import MonitorNode
-from fault_monitor.ros.monitor_parameters import ALPHA_RANGE
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
 
@@ -271,7 +269,6 @@ def test_operating_point_alpha_moves_the_models_operating_point(rclpy_context, t
     finally:
         model_alpha.close()
         raw.close()
-    assert ALPHA_RANGE.high == MAX_ALPHA     # the parameter's range is the one load_model accepts
 
 
 def test_operating_point_alpha_on_a_model_without_one_is_refused_at_startup(ros_env, model_file):

@@ -130,10 +130,29 @@ def test_bad_options_are_refused(tmp_path, streams, model_path, run):
                            (["--joints", "a,b"], "--joints: 2 joints given; the model diagnoses 6"),
                            (["--threads", "0"], "--threads must be >= 1"),   # was a torch RuntimeError
                            (["--live", "--speed", "nan"], "--speed must be a finite number > 0"),
-                           (["--live", "--wait-for-subscribers", "nan"], "--wait-for-subscribers must be")):
+                           (["--live", "--wait-for-subscribers", "nan"], "--wait-for-subscribers must be"),
+                           (["--alpha", "nan"], "--alpha must lie in [0, 4], got nan"),
+                           (["--alpha", "5"], "--alpha must lie in [0, 4], got 5.0"),
+                           (["--live", "--alpha", "0.5"], "--alpha applies offline")):
         result = run([bag, "--model", model_path, "--no-output", *args])
         assert result.returncode == 1 and expected in result.stderr, (args, result.stderr)
         assert "Traceback" not in result.stderr
+
+
+def test_alpha_labels_the_bag_at_that_operating_point(tmp_path, streams, model_path, run):
+    """--alpha is the monitor's operating_point_alpha for a replay; the report says which one labelled the bag."""
+    bag = write_bag(tmp_path / "b.mcap", streams, n=600)
+    without = run([bag, "--model", model_path, "--no-output", "--alpha", "0.5"])
+    assert without.returncode == 1 and "no operating_point" in without.stderr and "Traceback" not in without.stderr
+    weighted = tmp_path / "weighted.pt"
+    weighted.write_bytes(model_path.read_bytes())
+    meta = json.loads(model_path.with_suffix(".json").read_text())
+    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75}
+    weighted.with_suffix(".json").write_text(json.dumps(meta))
+    for args, alpha in (([], 0.75), (["--alpha", "0"], 0.0)):
+        out = tmp_path / f"out_{alpha}.mcap"
+        assert run([bag, "--model", weighted, "--out", out, *args]).returncode == 0
+        assert report_of(out)["model"]["alpha"] == alpha
 
 
 def test_fleet_refuses_workers_below_one(tmp_path, streams, model_path, run):

@@ -60,6 +60,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--debounce", type=int, default=3)
     p.add_argument("--confidence-threshold", type=float, default=0.6)
     p.add_argument("--threads", type=int, default=1, help="torch threads per replay (1: fastest on a busy machine)")
+    p.add_argument("--alpha", type=float, default=None,
+                   help="operating point, as the monitor's operating_point_alpha (default: the model's own)")
     fleet = p.add_argument_group("fleet (several bags)")
     fleet.add_argument("--workers", type=int, default=None, help="bags replayed at once (default: the cores)")
     fleet.add_argument("--address", default=None, help="an existing Ray cluster, HOST:PORT (default: Ray on this "
@@ -78,7 +80,7 @@ def options_from(args: argparse.Namespace) -> ReplayOptions:
     return ReplayOptions(joints=tuple(args.joints.split(",")) if args.joints else (), hop=args.hop,
                          debounce=args.debounce, confidence_threshold=args.confidence_threshold, threads=args.threads,
                          topic_map=parse_map(args.topic_map, "topic"), joint_map=parse_map(args.joint_map, "joint"),
-                         payload_kg=args.payload, calibration=args.calibration)
+                         payload_kg=args.payload, calibration=args.calibration, alpha=args.alpha)
 
 
 def replay_one(args: argparse.Namespace, bag: Path, options: ReplayOptions) -> int:
@@ -129,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.live:
             if fleet:
                 raise UsageError("--live plays one bag")
+            if args.alpha is not None:
+                raise UsageError("--alpha applies offline; a live replay's labels are the running monitor's "
+                                 "(its operating_point_alpha parameter)")
             if not (math.isfinite(args.speed) and args.speed > 0):
                 raise UsageError(f"--speed must be a finite number > 0, got {args.speed}")
             if not (math.isfinite(args.wait_for_subscribers) and args.wait_for_subscribers >= 0):

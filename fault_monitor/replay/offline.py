@@ -26,6 +26,8 @@ from fault_monitor.scoring import ScoreReport
 def replay_offline(bag: Path, model: LoadedModel, options: ReplayOptions = ReplayOptions(),
                    out: Path | None = None, write_bag: bool = True) -> tuple[ReplayReport, ScoreReport | None]:
     start = time.perf_counter()
+    if options.alpha is not None:     # the labels at this operating point, as the monitor's operating_point_alpha
+        model.set_alpha(options.alpha)
     session, read, payload = run_session(Path(bag), model, options, out if write_bag else None)
     present = {session.routes[t][0] for t in session.routes}
     if STATES not in present:
@@ -35,7 +37,8 @@ def replay_offline(bag: Path, model: LoadedModel, options: ReplayOptions = Repla
     has_truth = TRUTH in present and bool(session.scorer.truth)
     score = session.scorer.report() if has_truth else None
     report = ReplayReport(
-        bag=str(bag), model={"id": model.model_id, "input": model.spec.kind, "window": model.window},
+        bag=str(bag), model={"id": model.model_id, "input": model.spec.kind, "window": model.window,
+                             "alpha": (model.meta.get("operating_point") or {}).get("alpha")},
         payload={"kg": payload.kg, "source": payload.source}, read=read_dict(read),
         streams={s: session.profiles[s].to_dict() | {"counters": session.pipeline.streams[s].counters.as_dict()}
                  for s in STREAMS},

@@ -13,6 +13,8 @@ import math
 from pathlib import Path
 from dataclasses import dataclass, field
 
+from fault_monitor.labels import MAX_ALPHA
+
 STATES, COMMANDS, TRUTH = "/joint_states", "/joint_commands", "/fault_truth"
 LABEL_TOPIC, DIAGNOSTICS_TOPIC = "/fault_label", "/diagnostics"
 STREAM_OF_TOPIC = {STATES: "joint_states", COMMANDS: "joint_commands"}
@@ -51,10 +53,13 @@ class ReplayOptions:
     calibration: Path | None = None               # identified dynamics (calibrate), else the URDF's
     robot_name: str = "aubo_i3"
     timeline: bool = True                         # write the timeline PNG with the report
+    alpha: float | None = None                    # operating point (None: the model's own; models/README.md)
 
     def __post_init__(self) -> None:
         if self.threads < 1:
             raise UsageError(f"--threads must be >= 1, got {self.threads}")
+        if self.alpha is not None and not 0.0 <= self.alpha <= MAX_ALPHA:   # NaN fails too
+            raise UsageError(f"--alpha must lie in [0, {MAX_ALPHA:g}], got {self.alpha}")
         if self.payload_kg is not None and not (math.isfinite(self.payload_kg) and
                                                 0.0 <= self.payload_kg <= MAX_PAYLOAD_KG):
             raise UsageError(f"--payload must be a finite mass in 0..{MAX_PAYLOAD_KG:g} kg, got {self.payload_kg}")

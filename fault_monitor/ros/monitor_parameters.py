@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from fault_monitor.labels import MAX_ALPHA
 from fault_monitor.robot_model import DEFAULT_ARMATURE, DEFAULT_VISCOUS_FRICTION, RATED_PAYLOAD_KG
 from fault_monitor.ros.params import ParamSpec, in_range
 
@@ -28,7 +29,7 @@ def _per_joint(value: object) -> str | None:
 
 
 MODEL_ALPHA = -1.0   # operating_point_alpha below 0: keep the model's own operating point
-ALPHA_RANGE = in_range(MODEL_ALPHA, 4.0)   # 4: model_io.MAX_ALPHA (test_monitor_node checks they agree)
+ALPHA_RANGE = in_range(MODEL_ALPHA, MAX_ALPHA)
 
 PARAMETERS = [
     ParamSpec("model_path", "", "classifier model (.pt with its .json beside it); empty: the shipped "
