@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/offset_episodes.py --data data/unseen                       # the shipped model
     .venv/bin/python bench/offset_episodes.py --data data/unseen --models models/dcnn.pt other.pt
+    .venv/bin/python bench/offset_episodes.py --data data/unseen --alphas 0 0.75       # two operating points
 
 For every episode of the dataset whose truth is a sensor offset, scored exactly as
 `evaluate --split all --hop 64` scores it (fault_monitor.evaluate, the model's operating
@@ -27,16 +28,18 @@ from common import REPO, print_table, write_results
 
 from fault_monitor.dataset import Dataset
 from fault_monitor.evaluate import evaluate
-from fault_monitor.labels import CODES
+from fault_monitor.labels import CODES, MAX_ALPHA
 from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
 from fault_monitor.observability import SIGNAL
 
 OFFSET = CODES.index("F2")
 
 
-def episode_rows(model_path: Path, data: Path, hop: int) -> list[dict]:
-    """One row per F2 episode of `data`, scored by the model at `model_path`."""
+def episode_rows(model_path: Path, data: Path, hop: int, alpha: float | None = None) -> list[dict]:
+    """One row per F2 episode of `data`, scored by the model at `model_path` (at operating point `alpha`)."""
     model = load_model(model_path)
+    if alpha is not None:
+        model.set_alpha(alpha)
     _, windows, predicted = evaluate(model, data, hop=hop)
     names = list(Dataset(data).header.get("joint_names", [])) or [str(j) for j in range(6)]
     rows = []
@@ -51,7 +54,8 @@ def episode_rows(model_path: Path, data: Path, hop: int) -> list[dict]:
         said = predicted[pick]
         calls = np.bincount(said, minlength=len(CODES))
         rows.append({
-            "model": model.model_id, "episode": int(episode), "joint": names[int(windows.joint[pick[0]])],
+            "model": model.model_id, "alpha": (model.meta.get("operating_point") or {}).get("alpha"),
+            "episode": int(episode), "joint": names[int(windows.joint[pick[0]])],
             "offset deg": round(float(np.degrees(size[0])), 2), "windows": int(pick.size),
             "observable": int(observable.sum()),
             "median abs(offset z)": round(float(np.median(z[observable])), 1) if observable.any() else "",
@@ -68,17 +72,23 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, default=REPO / "data/unseen", help="dataset directory")
     parser.add_argument("--models", type=Path, nargs="+", default=[default_model_path()])
+    parser.add_argument("--alphas", type=float, nargs="+", default=[None],
+                        help="operating points to score at (default: each model's own)")
     parser.add_argument("--hop", type=int, default=64)
     args = parser.parse_args(argv)
     if args.hop < 1:
         parser.error("--hop must be >= 1")
+    bad = [a for a in args.alphas if a is not None and not 0.0 <= a <= MAX_ALPHA]   # NaN too
+    if bad:
+        parser.error(f"--alphas must lie in [0, {MAX_ALPHA:g}], got {bad[0]}")
     if not (args.data / "dataset.json").is_file():
         parser.error(f"--data {args.data}: no dataset.json (make it with `make evaluate` or generate_dataset)")
     started = time.perf_counter()
     rows = []
     for path in args.models:
         try:
-            rows += episode_rows(path, args.data, args.hop)
+            for alpha in args.alphas:
+                rows += episode_rows(path, args.data, args.hop, alpha)
         except ModelLoadError as exc:
             parser.error(f"--models: {exc}")
     if not rows:

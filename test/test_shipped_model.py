@@ -143,12 +143,14 @@ def test_offset_episodes_accounts_for_every_offset_window(model, unseen, offset_
     right = sum(round(r["observable recall %"] * r["observable"] / 100) for r in rows if r["observable"])
     assert right == int((predicted[observable] == bench.OFFSET).sum())
     assert all(r["model"] == model.model_id and r["joint"] in JOINT_NAMES for r in rows)
+    assert {r["alpha"] for r in rows} == {model.meta["operating_point"]["alpha"]}
 
 
 @pytest.mark.parametrize("args, expected", [
     (["--data", "{tmp}/none"], "none: no dataset.json"),
     (["--data", "{unseen}", "--models", "{tmp}/none.pt"], "none.pt: model file not found"),
     (["--hop", "0"], "--hop must be >= 1"),
+    (["--alphas", "0", "nan"], "--alphas must lie in [0, 4], got nan"),
 ])
 def test_offset_episodes_refuses_bad_input_by_name(tmp_path, capsys, unseen, offset_episodes, args, expected):
     with pytest.raises(SystemExit) as exit_info:
