@@ -130,6 +130,7 @@ def test_diagnostics_follow_diagnostic_updater_conventions(harness, streams):
     assert all(s.hardware_id == "aubo_i3" for m in harness.diagnostics for s in m.status)
     inference = status_values(harness.latest_diagnostics("inference"))
     assert inference["model_id"].startswith("dcnn-")
+    assert inference["operating_point_alpha"] == "none"   # the untrained test model carries no class prior
     assert float(inference["latency_ms_p99"]) > 0
 
 
@@ -266,6 +267,9 @@ def test_operating_point_alpha_moves_the_models_operating_point(rclpy_context, t
         assert model_alpha.monitor.pipeline.model.meta["operating_point"]["alpha"] == 0.75
         assert raw.monitor.pipeline.model.meta["operating_point"]["alpha"] == 0.0
         assert not raw.monitor.pipeline.model.log_prior.any()
+        for harness, alpha in ((model_alpha, "0.75"), (raw, "0.0")):   # /diagnostics says which one labels
+            inference = next(s for s in harness.monitor.diagnostics_task.statuses(0) if s.name.endswith("inference"))
+            assert status_values(inference)["operating_point_alpha"] == alpha
     finally:
         model_alpha.close()
         raw.close()
@@ -273,6 +277,7 @@ def test_operating_point_alpha_moves_the_models_operating_point(rclpy_context, t
 
 def test_operating_point_alpha_on_a_model_without_one_is_refused_at_startup(ros_env, model_file):
     result = run_monitor(["-p", f"model_path:={model_file}", "-p", "operating_point_alpha:=0.5"], ros_env)
-    assert result.returncode == 2 and "no operating_point" in result.stderr and "Traceback" not in result.stderr
+    assert result.returncode == 2 and "operating_point_alpha 0.5: " in result.stderr, result.stderr
+    assert "no operating_point" in result.stderr and "Traceback" not in result.stderr
     above = run_monitor(["-p", f"model_path:={model_file}", "-p", "operating_point_alpha:=9.0"], ros_env)
     assert above.returncode == 2 and "operating_point_alpha" in above.stderr and "Traceback" not in above.stderr

@@ -265,7 +265,9 @@ def check_diagnostic_arrays(messages: list, robot: str) -> set[str]:
     assert messages
     names_per_message = []
     for msg in messages:
-        assert time_ns(msg.header.stamp) > 0
+        # the /fault_label contract (ros/fault_label.py): STALE before the first sample carries stamp 0
+        before_any_sample = all(level_int(s.level) == 3 for s in msg.status) and msg.status
+        assert time_ns(msg.header.stamp) > 0 or before_any_sample, msg
         names = [s.name for s in msg.status]
         assert len(names) == len(set(names)) and all(names), names
         names_per_message.append(tuple(names))

@@ -69,10 +69,14 @@ class MonitorNode(Node):
             raise StartupError(str(exc)) from None
         try:
             model = load_model(values["model_path"] or str(default_model_path()))
-            if float(values["operating_point_alpha"]) >= 0.0:    # negative: the model's own
-                model.set_alpha(float(values["operating_point_alpha"]))
         except ModelLoadError as exc:
             raise StartupError(f"model: {exc}") from None
+        alpha = float(values["operating_point_alpha"])
+        if alpha >= 0.0:    # negative: the model's own
+            try:
+                model.set_alpha(alpha)
+            except ModelLoadError as exc:
+                raise StartupError(f"operating_point_alpha {alpha:g}: {exc}") from None
         try:
             robot = self._robot(values["robot_description"] or None) if model.spec.kind == "residual" else None
             config = PipelineConfig(joints=joints, hop=int(values["hop_ms"]), debounce=int(values["debounce"]),
