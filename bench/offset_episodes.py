@@ -4,22 +4,23 @@
     .venv/bin/python bench/offset_episodes.py --data data/unseen --models models/dcnn.pt other.pt
     .venv/bin/python bench/offset_episodes.py --data data/unseen --alphas 0 0.75       # two operating points
 
-For every episode of the dataset whose truth is a sensor offset, scored exactly as
-`evaluate --split all --hop 64` scores it (fault_monitor.evaluate, the model's operating
-point), one row per model: the faulted joint, the offset |f_b|, the episode's fault windows
-and how many of them are observable (observability.py finds no twin), the median over those
-windows of the window-mean |offset z| (the estimator's offset over its standard error, the
-DCNN's own input channel) and of |f_b| / offset_std (what it would be without noise), the
-recall on the observable windows and what all its fault windows were called. An offset is a
-classifier's miss, not the physics', where its trace stands far above what a healthy joint
-shows (results/offset_evidence.md: a 99th percentile of 5.3 in healthy episodes) and the
-windows are still called healthy. Writes results/offset_episodes.csv/.json.
+For every episode of the dataset whose truth is a sensor offset, scored exactly as `evaluate
+--split all --hop 64` scores it (fault_monitor.evaluate, the model's operating point or each of
+--alphas), one row per model and operating point: the faulted joint, the offset |f_b|, the
+episode's fault windows and how many of them are observable (observability.py finds no twin),
+the median over those windows of the window-mean |offset z| (the estimator's offset over its
+standard error, the DCNN's own input channel) and of |f_b| / offset_std (what it would be
+without noise), the recall on the observable windows and what all its fault windows were called.
+An offset is a classifier's miss, not the physics', where its trace stands far above what a
+healthy joint shows (results/offset_evidence.md: a 99th percentile of 5.3 in healthy episodes)
+and the windows are still called healthy. Writes results/offset_episodes.csv/.json.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,21 +28,29 @@ import numpy as np
 from common import REPO, print_table, write_results
 
 from fault_monitor.dataset import Dataset
-from fault_monitor.evaluate import evaluate
+from fault_monitor.evaluate import evaluate, predict
 from fault_monitor.labels import CODES, MAX_ALPHA
-from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
+from fault_monitor.model_io import LoadedModel, ModelLoadError, default_model_path, load_model
 from fault_monitor.observability import SIGNAL
+from fault_monitor.windows import WindowSet
 
 OFFSET = CODES.index("F2")
 
 
-def episode_rows(model_path: Path, data: Path, hop: int, alpha: float | None = None) -> list[dict]:
-    """One row per F2 episode of `data`, scored by the model at `model_path` (at operating point `alpha`)."""
+def episode_rows(model_path: Path, data: Path, hop: int, alphas: Sequence[float | None] = (None,)) -> list[dict]:
+    """One row per F2 episode of `data` and operating point (None: the model's own), by the model at `model_path`."""
     model = load_model(model_path)
-    if alpha is not None:
-        model.set_alpha(alpha)
-    _, windows, predicted = evaluate(model, data, hop=hop)
+    _, windows, _ = evaluate(model, data, hop=hop)    # the windows once; each operating point re-predicts them
     names = list(Dataset(data).header.get("joint_names", [])) or [str(j) for j in range(6)]
+    rows = []
+    for alpha in alphas:
+        if alpha is not None:
+            model.set_alpha(alpha)
+        rows += offset_rows(model, windows, predict(model, windows), names)
+    return rows
+
+
+def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, names: list[str]) -> list[dict]:
     rows = []
     offsets = np.flatnonzero(windows.truth == OFFSET)
     for episode in sorted(set(windows.episode[offsets].tolist())):
@@ -87,8 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for path in args.models:
         try:
-            for alpha in args.alphas:
-                rows += episode_rows(path, args.data, args.hop, alpha)
+            rows += episode_rows(path, args.data, args.hop, args.alphas)
         except ModelLoadError as exc:
             parser.error(f"--models: {exc}")
     if not rows:
