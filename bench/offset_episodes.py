@@ -30,7 +30,7 @@ from common import REPO, print_table, write_results
 from fault_monitor.dataset import Dataset
 from fault_monitor.evaluate import evaluate, predict
 from fault_monitor.labels import CODES, MAX_ALPHA
-from fault_monitor.model_io import LoadedModel, ModelLoadError, default_model_path, load_model
+from fault_monitor.model_io import LoadedModel, ModelLoadError, default_model_path, describe_operating_point, load_model
 from fault_monitor.observability import SIGNAL
 from fault_monitor.windows import WindowSet
 
@@ -63,7 +63,7 @@ def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, n
         said = predicted[pick]
         calls = np.bincount(said, minlength=len(CODES))
         rows.append({
-            "model": model.model_id, "alpha": (model.meta.get("operating_point") or {}).get("alpha"),
+            "model": model.model_id, "operating point": describe_operating_point(model.meta.get("operating_point")),
             "episode": int(episode), "joint": names[int(windows.joint[pick[0]])],
             "offset deg": round(float(np.degrees(size[0])), 2), "windows": int(pick.size),
             "observable": int(observable.sum()),

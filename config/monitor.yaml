@@ -4,7 +4,7 @@ monitor:
   ros__parameters:
     # classifier model (.pt with its .json beside it); empty: the shipped models/dcnn.pt (read-only)
     model_path: ""
-    # labels weigh the classes by their prior to this power: lower finds more faults sooner, and labels healthy neighbours of a fault more often (models/README.md: the measured trade); 0: the raw network; negative: the model's own (read-only)
+    # labels weigh the classes by their prior to this power: lower finds more faults sooner, and labels healthy neighbours of a fault more often (models/README.md: the measured trade), the same power for every class; 0: the raw network; negative: the model's own (class-wise for the shipped one: /diagnostics says which) (read-only)
     operating_point_alpha: -1.0
     # joints to monitor, in the model's joint order (read-only)
     joints: ["shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint", "wrist3_joint"]

@@ -25,9 +25,9 @@ import numpy as np
 
 from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import HEALTHY, MAX_ALPHA
-from fault_monitor.metrics import (confusion_table, hidden_share_by_joint, hidden_share_table, observability_summary,
-                                   per_class_table, plot_confusion, script_lines, summarize)
-from fault_monitor.model_io import LoadedModel, ModelLoadError, load_model, probabilities
+from fault_monitor.metrics import (confusion_table, healthy_claims, hidden_share_by_joint, hidden_share_table,
+                                   observability_summary, per_class_table, plot_confusion, script_lines, summarize)
+from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model, probabilities
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 
@@ -58,7 +58,10 @@ def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, 
         summary["observability"] = observability_summary(windows.truth, predicted, windows.hidden)
         summary["observability"]["hidden_share_by_joint"] = hidden_share_by_joint(
             windows.truth, windows.hidden, windows.joint, list(dataset.header.get("joint_names", [])))
-    summary["operating_point"] = model.meta.get("operating_point", {}).get("alpha") if operating_point else None
+    point = model.meta.get("operating_point")
+    summary["healthy_claims"] = healthy_claims(windows.truth, predicted, windows.episode, windows.start)
+    summary["operating_point"] = (point or {}).get("alpha") if operating_point else None
+    summary["operating_point_classes"] = describe_operating_point(point) if operating_point else "raw network"
     names = dataset.header.get("joint_names", [])
     faults = windows.truth != HEALTHY.index
     summary["fault_recall_by_joint"] = {
@@ -73,6 +76,11 @@ def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, 
 def report_text(summary: dict) -> str:
     parts = [per_class_table(summary), "", confusion_table(summary), "",
              "fault recall by joint: " + json.dumps(summary["fault_recall_by_joint"])]
+    claims = summary.get("healthy_claims")
+    if claims:
+        arm, beside = claims["healthy_arm"], claims["beside_a_fault"]
+        parts += ["", f"healthy windows called a fault: {arm['called_a_fault']} of {arm['windows']} on a healthy arm, "
+                      f"{beside['called_a_fault']} of {beside['windows']} beside a faulty joint"]
     observable = summary.get("observability")
     if observable:
         recall = observable["observable_per_class_recall"]
@@ -115,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ModelLoadError, DatasetError, OutputPathError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2
-    text = report_text(summary)
+    text = f"operating point: {summary['operating_point_classes']}\n" + report_text(summary)
     print(text)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)

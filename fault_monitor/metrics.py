@@ -167,6 +167,23 @@ def hidden_share_table(table: dict[str, dict[str, float | None]]) -> str:
     return "\n".join(lines)
 
 
+def healthy_claims(truth: np.ndarray, predicted: np.ndarray, episode: np.ndarray, start: np.ndarray) -> dict:
+    """Healthy windows called a fault: on a healthy arm, or beside a joint faulty in the same window.
+
+    The two are different products: the first is a false alarm on an arm with nothing wrong, the
+    second a bystander claim that the monitor's tracker holds (pipeline/tracker.py).
+    """
+    healthy = np.asarray(truth) == NUM_CLASSES - 1
+    key = np.asarray(episode).astype(np.int64) * (int(np.max(start, initial=0)) + 1) + np.asarray(start)
+    _, same_time = np.unique(key, return_inverse=True)
+    beside_fault = np.bincount(same_time, weights=~healthy)[same_time] > 0
+    claimed = healthy & (np.asarray(predicted) != NUM_CLASSES - 1)
+    return {"healthy_arm": {"windows": int((healthy & ~beside_fault).sum()),
+                            "called_a_fault": int((claimed & ~beside_fault).sum())},
+            "beside_a_fault": {"windows": int((healthy & beside_fault).sum()),
+                               "called_a_fault": int((claimed & beside_fault).sum())}}
+
+
 def script_lines(summary: dict, observable: dict | None) -> list[str]:
     """Return the lines `evaluate` prints for scripts (one figure each, fixed wording)."""
     lines = [f"balanced {_pct(summary['balanced_accuracy'])} %"]

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
-from fault_monitor.labels import MAX_ALPHA, NUM_CLASSES, label_set_signature
+from fault_monitor.labels import CODES, MAX_ALPHA, NUM_CLASSES, label_set_signature
 from fault_monitor.model_input import InputSpec, spec_from_metadata
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.resources import share_path
@@ -90,16 +90,17 @@ class LoadedModel:
         return list(self.meta.get("joint_names") or [])
 
     def set_alpha(self, alpha: float) -> None:
-        """Move the operating point to the class prior to the power `alpha` (0: the raw network).
+        """Move the operating point to the class prior to the power `alpha` for every class (0: the raw network).
 
         alpha trades fault recall against labels on healthy joints (models/README.md: the
-        measured trade); the model's metadata carries the one chosen at training.
+        measured trade); the model's metadata carries its own, class-wise where it has
+        `class_alpha`, which this replaces.
         """
         point = self.meta.get("operating_point")
         if not point:
             raise ModelLoadError(f"{self.path}: no operating_point (class prior) in its metadata to re-weight by")
-        moved = {**point, "alpha": float(alpha)}
-        self.log_prior = _log_prior(moved, metadata_path(self.path))
+        moved = {key: value for key, value in point.items() if key != "class_alpha"} | {"alpha": float(alpha)}
+        self.log_prior = log_prior_of(moved, metadata_path(self.path))
         self.meta = {**self.meta, "operating_point": moved}
 
     def logits(self, x: np.ndarray) -> np.ndarray:
@@ -190,15 +191,36 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
     if spec.kind == "residual" and len(spec.residual.noise) != spec.joints:
         raise ModelLoadError(f"{meta_path}: residual noise has {len(spec.residual.noise)} values for "
                              f"{spec.joints} joints")
-    return spec, observability, _log_prior(meta.get("operating_point"), meta_path)
+    return spec, observability, log_prior_of(meta.get("operating_point"), meta_path)
 
 
-def _log_prior(point: object, where: Path) -> np.ndarray | None:
+def class_powers(point: dict) -> np.ndarray:
+    """(10,) the power of each class's prior: `class_alpha` where the operating point has one, else alpha."""
+    if point.get("class_alpha") is not None:
+        return np.asarray(point["class_alpha"], dtype=np.float64)
+    return np.full(NUM_CLASSES, float(point["alpha"]))
+
+
+def describe_operating_point(point: dict | None) -> str:
+    """'0.75', or '0.75 (F1 F2 F3 F5 F8 F9 0.25)' for a class-wise one: what /diagnostics and reports print."""
+    if not point:
+        return "none"
+    powers, alpha = class_powers(point), float(point["alpha"])
+    others: dict[float, list[str]] = {}
+    for code, power in zip(CODES, powers.tolist()):
+        if power != alpha:
+            others.setdefault(power, []).append(code)
+    return f"{alpha:g}" + "".join(f" ({' '.join(codes)} {power:g})" for power, codes in others.items())
+
+
+def log_prior_of(point: object, where: Path) -> np.ndarray | None:
+    """Return the log prior added to the logits at an operating point (None without one); refuse a bad one by name."""
     if not point:
         return None
     try:
         prior = np.asarray(point["class_prior"], dtype=np.float64)  # type: ignore[index]
         alpha = float(point["alpha"])  # type: ignore[index]
+        powers = class_powers(point)  # type: ignore[arg-type]
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelLoadError(f"{where}: invalid operating_point ({exc!r})") from None
     if prior.shape != (NUM_CLASSES,) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
@@ -206,7 +228,11 @@ def _log_prior(point: object, where: Path) -> np.ndarray | None:
                              f"got {prior.tolist()}"[:300])
     if not (math.isfinite(alpha) and 0.0 <= alpha <= MAX_ALPHA):
         raise ModelLoadError(f"{where}: operating_point.alpha = {alpha} outside [0, {MAX_ALPHA:g}]")
-    return alpha * np.log(prior / prior.sum())
+    if powers.shape != (NUM_CLASSES,) or not np.all(np.isfinite(powers)) or np.any(powers < 0) \
+            or np.any(powers > MAX_ALPHA):
+        raise ModelLoadError(f"{where}: operating_point.class_alpha needs {NUM_CLASSES} values in "
+                             f"[0, {MAX_ALPHA:g}], got {powers.tolist()}"[:300])
+    return powers * np.log(prior / prior.sum())
 
 
 def _read_state(path: Path, meta: dict) -> dict:

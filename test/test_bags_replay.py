@@ -15,7 +15,7 @@ import pytest
 
 from conftest import REPO
 
-from fault_monitor.model_io import load_model
+from fault_monitor.model_io import describe_operating_point, load_model
 from fault_monitor.replay import ReplayOptions, replay_offline
 
 EXPECTED = json.loads((REPO / "bags" / "expected.json").read_text())
@@ -35,6 +35,9 @@ def test_bag_replays_as_expected(bag, model):
     expected = EXPECTED[bag]
     assert expected["model_id"] == model.model_id, f"bags/expected.json is for {expected['model_id']}, the " \
         f"shipped model is {model.model_id}: {REGENERATE}"
+    point = describe_operating_point(model.meta.get("operating_point"))
+    assert expected.get("operating_point") == point, f"bags/expected.json is for the operating point " \
+        f"{expected.get('operating_point')}, the shipped model's is {point}: {REGENERATE}"
     report, score = replay_offline(REPO / "bags" / bag, model, ReplayOptions(timeline=False))
     assert report.read["complete"] and not report.read["damage"]
     assert report.payload["kg"] == expected["payload_kg"], f"{bag}: payload changed: {REGENERATE}"

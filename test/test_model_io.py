@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import executable
+from conftest import REPO, executable, load_script
 from model_fixtures import write_untrained_model
 
-from fault_monitor.model_io import ModelLoadError, load_model, metadata_path, sha256_of
+from fault_monitor.model_io import ModelLoadError, describe_operating_point, load_model, metadata_path, sha256_of
 
 
 @pytest.fixture
@@ -195,3 +195,56 @@ def test_evaluate_refuses_a_bad_alpha_before_reading_anything(tmp_path, capsys, 
         main(["--data", str(tmp_path / "not_read"), *args])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and expected in err and "not_read" not in err, err
+
+
+def test_a_class_wise_operating_point_weighs_each_class_by_its_own_power(model_path):
+    powers = [0.25, 0.25, 0.25, 0.75, 0.25, 0.75, 0.75, 0.25, 0.25, 0.75]
+    edit_metadata(model_path, operating_point={"class_prior": PRIOR, "alpha": 0.75, "class_alpha": powers})
+    model = load_model(model_path)
+    prior = np.asarray(PRIOR) / sum(PRIOR)
+    np.testing.assert_allclose(model.log_prior, np.asarray(powers) * np.log(prior))
+    assert describe_operating_point(model.meta["operating_point"]) == "0.75 (F1 F2 F3 F5 F8 F9 0.25)"
+    model.set_alpha(0.5)   # a power for every class replaces the class-wise one
+    assert "class_alpha" not in model.meta["operating_point"]
+    np.testing.assert_allclose(model.log_prior, 0.5 * np.log(prior))
+    assert describe_operating_point(model.meta["operating_point"]) == "0.5"
+
+
+@pytest.mark.parametrize("powers, why", [([0.25] * 9, r"class_alpha needs 10 values in \[0, 4\]"),
+                                         ([0.25] * 9 + [-1.0], r"class_alpha needs 10 values"),
+                                         ([0.25] * 9 + [float("nan")], r"class_alpha needs 10 values"),
+                                         ("0.25", "class_alpha")])
+def test_a_bad_class_wise_operating_point_is_refused_by_name(model_path, powers, why):
+    edit_metadata(model_path, operating_point={"class_prior": PRIOR, "alpha": 0.75, "class_alpha": powers})
+    with pytest.raises(ModelLoadError, match=why):
+        load_model(model_path)
+
+
+def test_set_operating_point_writes_class_wise_powers_and_keeps_the_weights(model_path, capsys):
+    tool = load_script(REPO / "tools" / "set_operating_point.py")
+    edit_metadata(model_path, operating_point={"class_prior": PRIOR, "alpha": 0.75})
+    digest = sha256_of(model_path)
+    assert tool.main(["--model", str(model_path), "--class-alpha", "F2=0.25", "F8=0"]) == 0
+    model = load_model(model_path)
+    assert sha256_of(model_path) == digest and model.meta["sha256"] == digest
+    assert model.meta["operating_point"]["class_alpha"] == [0.75, 0.25] + [0.75] * 5 + [0.0, 0.75, 0.75]
+    assert "0.75 (F2 0.25) (F8 0)" in capsys.readouterr().out
+    assert tool.main(["--model", str(model_path), "--clear"]) == 0
+    assert "class_alpha" not in load_model(model_path).meta["operating_point"]
+
+
+@pytest.mark.parametrize("args, expected", [(["--class-alpha", "F11=0.2"], "expected CODE=POWER"),
+                                            (["--class-alpha", "F2"], "expected CODE=POWER"),
+                                            (["--class-alpha", "F2=9"], "class_alpha needs 10 values in [0, 4]")])
+def test_set_operating_point_refuses_bad_powers_and_writes_nothing(model_path, capsys, args, expected):
+    tool = load_script(REPO / "tools" / "set_operating_point.py")
+    edit_metadata(model_path, operating_point={"class_prior": PRIOR, "alpha": 0.75})
+    before = metadata_path(model_path).read_text()
+    try:
+        code = tool.main(["--model", str(model_path), *args])
+    except SystemExit as exc:
+        code = exc.code
+    assert code not in (0, None)
+    captured = capsys.readouterr()
+    assert expected in (captured.err + str(code)), (captured, code)
+    assert metadata_path(model_path).read_text() == before

@@ -267,12 +267,30 @@ def test_operating_point_alpha_moves_the_models_operating_point(rclpy_context, t
         assert model_alpha.monitor.pipeline.model.meta["operating_point"]["alpha"] == 0.75
         assert raw.monitor.pipeline.model.meta["operating_point"]["alpha"] == 0.0
         assert not raw.monitor.pipeline.model.log_prior.any()
-        for harness, alpha in ((model_alpha, "0.75"), (raw, "0.0")):   # /diagnostics says which one labels
+        for harness, alpha in ((model_alpha, "0.75"), (raw, "0")):   # /diagnostics says which one labels
             inference = next(s for s in harness.monitor.diagnostics_task.statuses(0) if s.name.endswith("inference"))
             assert status_values(inference)["operating_point_alpha"] == alpha
     finally:
         model_alpha.close()
         raw.close()
+
+
+def test_a_class_wise_operating_point_is_reported_and_a_parameter_replaces_it(rclpy_context, tmp_path):
+    path = write_untrained_model(tmp_path / "m.pt")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75,
+                               "class_alpha": [0.75, 0.25] + [0.75] * 8}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    own = Harness(rclpy_context, path)
+    uniform = Harness(rclpy_context, path, operating_point_alpha=0.5)
+    try:
+        for harness, said in ((own, "0.75 (F2 0.25)"), (uniform, "0.5")):
+            inference = next(s for s in harness.monitor.diagnostics_task.statuses(0) if s.name.endswith("inference"))
+            assert status_values(inference)["operating_point_alpha"] == said
+        assert "class_alpha" not in uniform.monitor.pipeline.model.meta["operating_point"]
+    finally:
+        own.close()
+        uniform.close()
 
 
 def test_operating_point_alpha_on_a_model_without_one_is_refused_at_startup(ros_env, model_file):

@@ -147,12 +147,13 @@ def test_alpha_labels_the_bag_at_that_operating_point(tmp_path, streams, model_p
     weighted = tmp_path / "weighted.pt"
     weighted.write_bytes(model_path.read_bytes())
     meta = json.loads(model_path.with_suffix(".json").read_text())
-    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75}
+    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75,
+                               "class_alpha": [0.75, 0.25] + [0.75] * 8}
     weighted.with_suffix(".json").write_text(json.dumps(meta))
-    for args, alpha in (([], 0.75), (["--alpha", "0"], 0.0)):
+    for args, alpha, point in (([], 0.75, "0.75 (F2 0.25)"), (["--alpha", "0"], 0.0, "0")):
         out = tmp_path / f"out_{alpha}.mcap"
         assert run([bag, "--model", weighted, "--out", out, *args]).returncode == 0
-        assert report_of(out)["model"]["alpha"] == alpha
+        assert report_of(out)["model"]["alpha"] == alpha and report_of(out)["model"]["operating_point"] == point
 
 
 def test_fleet_refuses_workers_below_one(tmp_path, streams, model_path, run):

@@ -12,22 +12,25 @@ from conftest import REPO, STARTUP_S, executable, load_script, wait_for
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import HEALTHY
-from fault_monitor.model_io import load_model
+from fault_monitor.model_io import describe_operating_point, load_model
 from sim_joint.generate_dataset import generate
 from sim_joint.robot import JOINT_NAMES
 
 UNSEEN_SEED = 20261212  # never used to generate training data (the shipped model: seed 1)
 UNSEEN_EPISODES = 30
 
-# Measured with the shipped model on these 30 episodes (observable balanced 96.5 %, set accuracy 97.0 % at a
-# mean set size 1.20, balanced 85.1 %, healthy windows 98.4 % F10); the test guards against a
-# regression below them, less a margin. The issue's targets and where they are missed: README
-# "Targets: met and missed" and models/README.md.
-MIN_OBSERVABLE_BALANCED = 0.93
-MIN_SET_ACCURACY = 0.94
+# Measured with the shipped model at its class-wise operating point on these 30 episodes
+# (observable balanced 98.0 %, set accuracy 98.4 % at a mean set size 1.20, balanced 85.7 %,
+# healthy windows 95.5 % F10; at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the
+# test guards against a regression below them, less a margin. The healthy windows called a
+# fault are neighbours of a fault that the tracker's holds keep unlabelled online (0 in
+# bench_monitor). The issue's targets and where they are missed: README "Targets: met and
+# missed" and models/README.md.
+MIN_OBSERVABLE_BALANCED = 0.95
+MIN_SET_ACCURACY = 0.96
 MAX_MEAN_SET_SIZE = 1.30
-MIN_BALANCED = 0.80
-MIN_HEALTHY_RECALL = 0.97
+MIN_BALANCED = 0.82
+MIN_HEALTHY_RECALL = 0.93
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +146,7 @@ def test_offset_episodes_accounts_for_every_offset_window(model, unseen, offset_
     right = sum(round(r["observable recall %"] * r["observable"] / 100) for r in rows if r["observable"])
     assert right == int((predicted[observable] == bench.OFFSET).sum())
     assert all(r["model"] == model.model_id and r["joint"] in JOINT_NAMES for r in rows)
-    assert {r["alpha"] for r in rows} == {model.meta["operating_point"]["alpha"]}
+    assert {r["operating point"] for r in rows} == {describe_operating_point(model.meta["operating_point"])}
 
 
 @pytest.mark.parametrize("args, expected", [

@@ -121,14 +121,15 @@ def test_a_frozen_encoder_that_recovers_is_neither_claimed_nor_latched_as_an_off
 
 
 def feed_arm(tracker, codes_per_joint, start, jumps=None):
-    """One hop per row of codes, every joint classified in order; returns the last hop's decisions.
+    """One hop per row of codes, every joint classified at once (classify_hop); returns the last hop's decisions.
 
     `jumps`: per joint the position jump of the first row's hop (default none)."""
     decisions = []
     for i, codes in enumerate(codes_per_joint):
         stamp = (start + i) * 50 * MS
         tracker.note_jumps(jumps if i == 0 and jumps is not None else [0.0] * len(codes), stamp)
-        decisions = [tracker.classified(j, p_of(c), VISIBLE, True, stamp) for j, c in enumerate(codes)]
+        decided = tracker.classify_hop([(j, p_of(c), VISIBLE) for j, c in enumerate(codes)], True, stamp)
+        decisions = [decided[j] for j in range(len(codes))]
     return decisions
 
 
@@ -176,10 +177,64 @@ def test_a_sensor_only_claim_beside_a_labelled_sensor_fault_must_persist():
     d = feed_arm(t, [("F1", "F10")] * 3, start=16)                # ... then healthy again: never claimed
     assert d[1].label is get_label("F10")
     steps = NEIGHBOUR_HOLD_NS // (50 * MS)
-    d = feed_arm(t, [("F1", "F2")] * steps, start=19)             # a persisting F2: held for the hold ...
+    d = feed_arm(t, [("F1", "F2")] * (2 * steps), start=19)       # a persisting F2 without a step of its own:
+    assert d[1].label is get_label("F10") and d[1].held_by == 0   # held while joint 0's label explains it ...
+    d = feed_arm(t, [("F10", "F2")] * 3, start=19 + 2 * steps)    # ... and labelled once that label has ended
+    assert d[0].label is get_label("F10") and d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_a_persisting_claim_with_its_own_step_is_labelled_after_the_hold():
+    """A second sensor fault beside a labelled one: its reading stepped, so the neighbour cannot explain it."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F1", "F10")] * 3, start=3)                     # joint 0: a sensor gain, labelled
+    steps = NEIGHBOUR_HOLD_NS // (50 * MS)
+    d = feed_arm(t, [("F1", "F2")] * steps, start=6, jumps=[0.0, JUMP])   # joint 1's offset, with its step
     assert d[1].label is get_label("F10") and d[1].held_by == 0
-    d = feed_arm(t, [("F1", "F2")], start=19 + steps)             # ... and labelled when it has lasted
+    d = feed_arm(t, [("F1", "F2")], start=6 + steps)              # labelled when it has lasted the hold
     assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_a_neighbours_claim_that_outlasts_the_hold_stays_held_while_the_sensor_fault_is_labelled():
+    """bench_monitor at alpha 0.25: wrist1 F1 labelled; foreArm's windows said F2 for 1.5 s at 0.8-0.96
+    and it was labelled 3.4 s after the onset (likewise wrist1 beside a wrist2 F9, beside a foreArm F2)."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F1", "F10")] * 3, start=3, jumps=[JUMP, 0.0])  # joint 0's onset step and label
+    d = feed_arm(t, [("F1", "F2")] * 60, start=6)                 # 3 s of claims on the neighbour
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == NEIGHBOUR_HOLD
+
+
+def test_a_claim_begun_before_the_faulty_joints_evidence_stays_held_by_its_step_while_it_is_labelled():
+    """bench_monitor at alpha 0.25: wrist1's F2 windows began 50 ms before foreArm's, whose reading stepped;
+    wrist1 was labelled 1.6 s after the onset, when the jump hold had run out."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F10", "F2")], start=3, jumps=[JUMP, 0.0])      # joint 0 steps, joint 1's windows begin
+    d = feed_arm(t, [("F2", "F2")] * 60, start=4)                 # both claim; only joint 0 stepped
+    assert d[0].label is get_label("F2")
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == JUMP_HOLD
+    d = feed_arm(t, [("F10", "F2")] * 3, start=64)                # joint 0 healthy again: nothing explains it
+    assert d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_a_sensor_malfunction_agreed_at_the_same_hop_holds_the_neighbours_claim_whatever_the_order():
+    """bench_monitor: shoulder F1 labelled at the hop upperArm's frozen encoder was (both windows since 100 ms)."""
+    for faulty in (0, 1):
+        t = Tracker(2, debounce=3, confidence_threshold=0.6)
+        feed_arm(t, [("F10", "F10")] * 3, start=0)
+        codes = ("F3", "F1") if faulty == 0 else ("F1", "F3")
+        d = feed_arm(t, [codes] * 3, start=3)
+        assert d[faulty].label is get_label("F3")
+        assert d[1 - faulty].label is get_label("F10") and d[1 - faulty].held_because == MALFUNCTION_HOLD
+
+
+def test_two_sensor_malfunctions_agreed_at_the_same_hop_do_not_hold_each_other():
+    """A pending malfunction holds only other kinds of claim: two would otherwise wait on each other forever."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    d = feed_arm(t, [("F3", "F3")] * 3, start=0)
+    assert d[0].label is get_label("F3") and d[0].held_by is None
+    assert d[1].held_by == 0 and d[1].held_because == MALFUNCTION_HOLD   # by the labelled one, as before
 
 
 def test_a_neighbour_claim_begun_after_the_faulty_joints_evidence_but_before_its_label_is_held():
@@ -225,7 +280,9 @@ def test_a_claim_begun_with_the_faulty_joints_own_but_without_its_jump_is_held()
     d = feed_arm(t, [("F1", "F1")] * 10 + [("F1", "F10")] * 3, start=7)           # 650 ms, then healthy
     assert d[1].label is get_label("F10")
     steps = NEIGHBOUR_HOLD_NS // (50 * MS)
-    d = feed_arm(t, [("F1", "F1")] * (steps + 1), start=20)                       # a claim that persists
+    d = feed_arm(t, [("F1", "F1")] * (steps + 1), start=20)                       # a claim that persists,
+    assert d[1].label is get_label("F10") and d[1].held_by == 0                     # still without a step
+    d = feed_arm(t, [("F10", "F1")] * 3, start=21 + steps)                        # joint 0 healthy: labelled
     assert d[1].label is get_label("F1") and d[1].held_by is None
 
 

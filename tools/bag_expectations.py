@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fault_monitor.model_io import LoadedModel, load_model
+from fault_monitor.model_io import LoadedModel, describe_operating_point, load_model
 from fault_monitor.replay import ReplayOptions, replay_offline
 from fault_monitor.resources import SOURCE_ROOT as REPO
 
@@ -29,7 +29,8 @@ def expectations(path: Path, model: LoadedModel) -> dict:
     report, score = replay_offline(path, model, OPTIONS)
     if score is None:
         raise SystemExit(f"{path}: no /fault_truth: a shipped bag must carry its truth")
-    return {"model_id": model.model_id, "model_input": model.spec.kind, "window": model.window,
+    return {"model_id": model.model_id, "operating_point": describe_operating_point(model.meta.get("operating_point")),
+            "model_input": model.spec.kind, "window": model.window,
             "payload_kg": report.payload["kg"], "hops": report.hops["total"],
             "accuracy": round(score.accuracy, 4) if score.hops_scored else None,
             "false_alarms": len(score.false_alarms),

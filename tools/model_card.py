@@ -12,7 +12,17 @@ import json
 from pathlib import Path
 
 from fault_monitor.metrics import confusion_table, hidden_share_table, per_class_table, script_lines
+from fault_monitor.model_io import describe_operating_point
 from fault_monitor.resources import SOURCE_ROOT as REPO
+
+
+def operating_point_line(meta: dict) -> str:
+    point = meta["operating_point"]
+    line = f"alpha {point['alpha']:g}, {point['chosen_by']}"
+    if point.get("class_alpha") is not None:
+        line = f"{describe_operating_point(point)}: alpha {point['alpha']:g} ({point['chosen_by']}), " \
+               f"the classes in brackets at their own power ({point['class_alpha_chosen_by']})"
+    return line
 
 
 def card(meta: dict, evaluation: dict | None, extra: str) -> str:
@@ -50,8 +60,11 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         f"up to {t['max_per_class']} windows per class per epoch (class-balanced), early stopping (patience "
         f"{t['patience']}) on validation loss: {t['epochs_run']} epochs, best {t['best_epoch']}, {t['seconds']:.0f} s "
         f"on this machine, seed {t['seed']}.",
+        f"- Operating point (the class prior to a power, added to the logits): {operating_point_line(meta)}.",
         "",
         "## Test split of the training dataset (episodes never seen in training)",
+        "",
+        f"At the operating point chosen in training (alpha {meta['operating_point']['alpha']:g} for every class).",
         "",
         per_class_table(meta["metrics"]["test"]),
         "",
@@ -65,6 +78,7 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         lines += [f"## An independent dataset (protocol {ds['protocol']}, seed {ds['seed']}, {ds['episodes']} "
                   f"episodes, all windows)", "",
                   f"    evaluate --data <that dataset> --split {ds['split']} --hop {ds['hop']}", "",
+                  f"At the operating point {evaluation.get('operating_point_classes', 'of the model')}.", "",
                   per_class_table(evaluation), "", confusion_table(evaluation), "",
                   *script_lines(evaluation, evaluation.get("observability")), "",
                   "Fault recall by joint: " + ", ".join(f"{j} {100 * v:.1f} %" for j, v in

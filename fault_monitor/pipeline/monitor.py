@@ -202,17 +202,14 @@ class MonitorPipeline:
         return out
 
     def _decide(self, hop: HopWindows) -> list[Decision]:
-        decisions = []
         no_reference = self.spec.kind != "residual" and not self._commands_follow()
         stamp = hop.boundary * SAMPLE_PERIOD_NS
         self.tracker.note_jumps(self._newest_jumps(hop.boundary), stamp)
-        for j, p in enumerate(hop.probabilities):
-            if p is None:
-                state = State.NO_REFERENCE if no_reference else State.INSUFFICIENT_DATA
-                decisions.append(self.tracker.not_classified(j, state))
-            else:
-                decisions.append(self.tracker.classified(j, p, hop.hidden[j], hop.commands, stamp))
-        return decisions
+        decided = self.tracker.classify_hop([(j, p, hop.hidden[j]) for j, p in enumerate(hop.probabilities)
+                                             if p is not None], hop.commands, stamp)
+        state = State.NO_REFERENCE if no_reference else State.INSUFFICIENT_DATA
+        return [decided[j] if j in decided else self.tracker.not_classified(j, state)
+                for j in range(len(hop.probabilities))]
 
     def _newest_jumps(self, boundary: int) -> np.ndarray:
         """Return every joint's largest position jump in the newest hop, (J,) rad (0 below the threshold)."""

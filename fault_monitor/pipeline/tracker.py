@@ -46,14 +46,23 @@ fault while
     same hop as the faulty joint's, or whose claim comes after its label lapsed. Every joint's
     jumps of a hop are noted (`note_jumps`) before any joint's label is decided, so the
     joints' order does not matter.
-A change to healthy is never held. The windows' agreement still counts, so a fault that
+A sensor-only claim that outlasts NEIGHBOUR_HOLD_NS stays held, by either of the last two
+holds, while the explaining joint is still labelled with its sensor gain or offset and this
+joint's reading has not jumped since JUMP_MEMORY_NS before the claim began: the coupling can
+share a fault with a neighbour for as long as the fault lasts (bench_monitor at alpha 0.25:
+neighbours' F2 claims that outlasted NEIGHBOUR_HOLD_NS, each beside that fault's label).
+A claim whose own reading stepped is labelled after NEIGHBOUR_HOLD_NS as before, and any
+claim is labelled once the explaining label has ended. A sensor malfunction whose windows
+agree at this hop holds the other joints' new faults of the same hop: every joint's windows
+are counted before any label is decided (`classify_hop`), so the joints' order does not
+decide it either. A change to healthy is never held. The windows' agreement still counts, so a fault that
 persists is labelled at the first hop the hold allows; a transient has broken its run by
 then. A held joint's verdict names the joint and the reason (`held_by`, `held_because`).
 The cost: a real second fault is reported up to RECOVERY_NS late when it starts during or
 just after a sensor malfunction; a later sensor-only fault beside a labelled sensor fault is
 reported NEIGHBOUR_HOLD_NS late, and not at all if its evidence is shorter (an offset seen
-only at its onset); so is a sensor fault whose onset step is below the jump threshold (a
-gain at a joint angle near 0) within JUMP_MEMORY_NS of a position jump on another joint.
+only at its onset); a sensor fault whose onset step is below the jump threshold (a gain at a
+joint angle near 0) beside a labelled sensor fault is not reported until that label ends.
 """
 
 from __future__ import annotations
@@ -96,6 +105,10 @@ class JointTrack:
     malfunction_ns: int | None = None      # the latest hop whose label was a sensor malfunction
     evidence_since_ns: int = 0             # first window of the run that made the current label
     sensor_fault: tuple[int, int] | None = None   # (evidence since, latest hop) of a sensor gain or offset label
+    raw: FaultLabel | None = None          # the latest window's own prediction ...
+    confidence: float = 0.0                # ... its probability ...
+    confident: bool = False                # ... at or above the threshold ...
+    probabilities: tuple[float, ...] = ()  # ... and all ten
 
 
 @dataclass(frozen=True)
@@ -132,13 +145,32 @@ class Tracker:
         for track, jump in zip(self.tracks, jumps):
             self._watch_jump(track, float(jump), stamp_ns)
 
+    def classify_hop(self, windows: list[tuple[int, np.ndarray, np.ndarray]], commands: bool,
+                     stamp_ns: int) -> dict[int, Decision]:
+        """Decide a hop's classified joints, (joint, probabilities, hidden modes) each, at once.
+
+        Every joint's windows are counted before any joint's label is decided, so a sensor
+        malfunction whose windows agree for `debounce` hops at this hop holds the neighbours'
+        new faults of the same hop, whatever the joints' order (bench_monitor: a shoulder F1
+        labelled at the hop upperArm's frozen encoder was, 206 ms after its onset).
+        """
+        for j, probabilities, hidden in windows:
+            self._count_window(j, probabilities, hidden, stamp_ns)
+        return {j: self._decide(j, commands, stamp_ns) for j, _, _ in windows}
+
     def classified(self, j: int, probabilities: np.ndarray, hidden: np.ndarray, commands: bool,
                    stamp_ns: int) -> Decision:
+        """Decide one joint's hop (a hop of several joints: `classify_hop`)."""
+        self._count_window(j, probabilities, hidden, stamp_ns)
+        return self._decide(j, commands, stamp_ns)
+
+    def _count_window(self, j: int, probabilities: np.ndarray, hidden: np.ndarray, stamp_ns: int) -> None:
         track = self.tracks[j]
         k = int(np.argmax(probabilities))
         raw, confidence = LABELS[k], float(probabilities[k])
-        track.hidden = hidden
-        confident = confidence >= self.confidence_threshold
+        track.hidden, track.raw, track.confidence = hidden, raw, confidence
+        track.probabilities = tuple(float(x) for x in probabilities)
+        track.confident = confident = confidence >= self.confidence_threshold
         said = raw
         if track.latched is not None and confident:
             if raw is canonical(track.latched, hidden) or raw is track.latched:
@@ -149,41 +181,61 @@ class Tracker:
             track.candidate, track.run, track.run_since_ns = said, 1, stamp_ns
         else:
             track.run = 0
+
+    def _decide(self, j: int, commands: bool, stamp_ns: int) -> Decision:
+        track = self.tracks[j]
+        said = track.candidate
         self._record_sensor_labels(track, stamp_ns)
         held_by, because = None, ""
         if track.run >= self.debounce and said is not track.current:
             held_by, because = self._holder(j, said, stamp_ns, track.run_since_ns) if said.is_fault else (None, "")
             if held_by is None:
                 track.current, track.since_ns, track.evidence_since_ns = said, stamp_ns, track.run_since_ns
-                self._maybe_latch(track, hidden, stamp_ns)
+                self._maybe_latch(track, track.hidden, stamp_ns)
         if track.latched is not None and track.current is not track.latched:
             track.latched = None   # another fault, agreed on for `debounce` windows
-        state = (State.SENSOR_ONLY if not commands else State.CLASSIFIED) if confident else State.LOW_CONFIDENCE
-        return Decision(state, track.current, raw, confidence, self._ambiguous(track), track.latched is not None,
-                        track.since_ns, tuple(float(x) for x in probabilities), held_by, because)
+        state = (State.SENSOR_ONLY if not commands else State.CLASSIFIED) if track.confident \
+            else State.LOW_CONFIDENCE
+        return Decision(state, track.current, track.raw, track.confidence, self._ambiguous(track),
+                        track.latched is not None, track.since_ns, track.probabilities, held_by, because)
+
+    def _pending_malfunction(self, k: int) -> bool:
+        """Joint k's windows agree on a sensor malfunction for `debounce` hops: its label at this hop."""
+        t = self.tracks[k]
+        return t.candidate is not None and t.candidate.sensor is FaultKind.MALFUNCTION and t.run >= self.debounce
 
     def _holder(self, j: int, said: FaultLabel, stamp_ns: int, run_since_ns: int) -> tuple[int | None, str]:
         """Return the joint whose fault holds j's new fault `said` back, and why; (None, "") when none does."""
-        others = [(k, t.current) for k, t in enumerate(self.tracks) if k != j and t.current is not None]
-        for k, label in others:
-            if label.sensor is FaultKind.MALFUNCTION:
+        for k, t in enumerate(self.tracks):
+            if k == j:
+                continue
+            if (t.current is not None and t.current.sensor is FaultKind.MALFUNCTION) \
+                    or (said.sensor is not FaultKind.MALFUNCTION and self._pending_malfunction(k)):
                 return k, MALFUNCTION_HOLD
         # a malfunction label that ended less than RECOVERY_NS ago (malfunction_ns: its last hop), on any joint
         for k, t in enumerate(self.tracks):
             ended = t.current is None or t.current.sensor is not FaultKind.MALFUNCTION
             if ended and t.malfunction_ns is not None and stamp_ns - t.malfunction_ns < RECOVERY_NS:
                 return k, MALFUNCTION_HOLD
-        if said.actuator is FaultKind.HEALTHY and said.sensor in (FaultKind.GAIN, FaultKind.OFFSET) \
-                and stamp_ns - run_since_ns < NEIGHBOUR_HOLD_NS:
-            for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
-                if k != j and t.sensor_fault is not None and t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1]:
-                    return k, NEIGHBOUR_HOLD
-            own_jumps = self.tracks[j].jumps_ns
-            own_latest = own_jumps[-1] if own_jumps else None
-            for k, t in enumerate(self.tracks):   # another joint's reading stepped, this one's did not since
-                if k != j and any(0 <= run_since_ns - at < JUMP_MEMORY_NS and (own_latest is None or own_latest < at)
-                                  for at in t.jumps_ns):
-                    return k, JUMP_HOLD
+        if said.actuator is not FaultKind.HEALTHY or said.sensor not in (FaultKind.GAIN, FaultKind.OFFSET):
+            return None, ""
+        young = stamp_ns - run_since_ns < NEIGHBOUR_HOLD_NS
+        own_jumps = self.tracks[j].jumps_ns
+        own_onset = any(at >= run_since_ns - JUMP_MEMORY_NS for at in own_jumps)
+        for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
+            if k == j or t.sensor_fault is None or not t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1]:
+                continue
+            labelled = t.current is not None and t.current.sensor in (FaultKind.GAIN, FaultKind.OFFSET)
+            if young or (labelled and not own_onset):
+                return k, NEIGHBOUR_HOLD
+        own_latest = own_jumps[-1] if own_jumps else None
+        for k, t in enumerate(self.tracks):   # another joint's reading stepped, this one's did not since
+            if k == j or not any(0 <= run_since_ns - at < JUMP_MEMORY_NS and (own_latest is None or own_latest < at)
+                                 for at in t.jumps_ns):
+                continue
+            labelled = t.current is not None and t.current.sensor in (FaultKind.GAIN, FaultKind.OFFSET)
+            if young or (labelled and not own_onset):
+                return k, JUMP_HOLD
         return None, ""
 
     @staticmethod

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from fault_monitor.model_io import LoadedModel
+from fault_monitor.model_io import LoadedModel, describe_operating_point
 from fault_monitor.pipeline import STREAMS
 from fault_monitor.replay.inputs import stream_notes
 from fault_monitor.replay.metadata import Payload
@@ -38,7 +38,8 @@ def replay_offline(bag: Path, model: LoadedModel, options: ReplayOptions = Repla
     score = session.scorer.report() if has_truth else None
     report = ReplayReport(
         bag=str(bag), model={"id": model.model_id, "input": model.spec.kind, "window": model.window,
-                             "alpha": (model.meta.get("operating_point") or {}).get("alpha")},
+                             "alpha": (model.meta.get("operating_point") or {}).get("alpha"),
+                             "operating_point": describe_operating_point(model.meta.get("operating_point"))},
         payload={"kg": payload.kg, "source": payload.source}, read=read_dict(read),
         streams={s: session.profiles[s].to_dict() | {"counters": session.pipeline.streams[s].counters.as_dict()}
                  for s in STREAMS},

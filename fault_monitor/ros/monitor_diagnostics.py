@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 import numpy as np
 
+from fault_monitor.model_io import describe_operating_point
 from fault_monitor.observability import HIDDEN_MODES, offset_signatures
 from fault_monitor.pipeline import STREAMS, MonitorPipeline
 from fault_monitor.robot_model import RobotModel
@@ -111,7 +112,7 @@ class DiagnosticsTask:
         return _status(Level.OK, f"{self.node_name}: inference", p.model.model_id, self.hardware_id, {
             "model_id": p.model.model_id, "model_file": p.model.path.name, "input": p.spec.kind,
             "backend": p.model.backend.describe() if p.model.backend is not None else "torch",
-            "operating_point_alpha": (p.model.meta.get("operating_point") or {}).get("alpha", "none"),
+            "operating_point_alpha": describe_operating_point(p.model.meta.get("operating_point")),
             "window": p.window, "hop_ms": p.config.hop, "debounce": p.config.debounce,
             "inference_ms_p50": f"{inf50:.3f}", "inference_ms_p99": f"{inf99:.3f}",
             "latency_ms_p50": f"{percentile(lat, 50):.3f}", "latency_ms_p99": f"{percentile(lat, 99):.3f}",

@@ -36,7 +36,8 @@ PARAMETERS = [
               "models/dcnn.pt", read_only=True),
     ParamSpec("operating_point_alpha", MODEL_ALPHA, "labels weigh the classes by their prior to this power: "
               "lower finds more faults sooner, and labels healthy neighbours of a fault more often (models/README.md: "
-              "the measured trade); 0: the raw network; negative: the model's own", ALPHA_RANGE, read_only=True),
+              "the measured trade), the same power for every class; 0: the raw network; negative: the model's own "
+              "(class-wise for the shipped one: /diagnostics says which)", ALPHA_RANGE, read_only=True),
     ParamSpec("joints", DEFAULT_JOINTS, "joints to monitor, in the model's joint order", _joint_list, True),
     ParamSpec("joint_states_topic", "joint_states", "sensor stream (position = sensor, velocity, effort = torque)",
               read_only=True),
