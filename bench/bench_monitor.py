@@ -43,7 +43,7 @@ import numpy as np
 
 from common import BIN, Domain, cpu_seconds, load_average, print_table, rss_mb, start, stop, write_results
 
-from fault_monitor.labels import FAULTS, MAX_ALPHA
+from fault_monitor.labels import FAULTS, alpha_refusal
 from fault_monitor.model_input import InputSpec
 from fault_monitor.model_io import LoadedModel, default_model_path, load_model
 from fault_monitor.observability import ambiguity_set, hidden_modes
@@ -496,8 +496,8 @@ def main() -> None:
     parser.add_argument("--skip-live", action="store_true", help="only the offline figures (3)")
     parser.add_argument("--skip-offline", action="store_true", help="only the live and in-process figures (1, 2)")
     args = parser.parse_args()
-    if args.alpha is not None and not 0.0 <= args.alpha <= MAX_ALPHA:   # NaN fails too
-        parser.error(f"--alpha must lie in [0, {MAX_ALPHA:g}], got {args.alpha}")
+    if alpha_refusal("--alpha", args.alpha):
+        parser.error(alpha_refusal("--alpha", args.alpha))
     suffix = f"_{args.tag}" if args.tag else ""
     model = load_model(args.model)
     if args.alpha is not None:

@@ -29,7 +29,7 @@ from common import REPO, print_table, write_results
 
 from fault_monitor.dataset import Dataset
 from fault_monitor.evaluate import evaluate, predict
-from fault_monitor.labels import CODES, MAX_ALPHA
+from fault_monitor.labels import CODES, alpha_refusal
 from fault_monitor.model_io import LoadedModel, ModelLoadError, default_model_path, describe_operating_point, load_model
 from fault_monitor.observability import SIGNAL
 from fault_monitor.windows import WindowSet
@@ -87,9 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.hop < 1:
         parser.error("--hop must be >= 1")
-    bad = [a for a in args.alphas if a is not None and not 0.0 <= a <= MAX_ALPHA]   # NaN too
-    if bad:
-        parser.error(f"--alphas must lie in [0, {MAX_ALPHA:g}], got {bad[0]}")
+    refusals = [why for a in args.alphas if (why := alpha_refusal("--alphas", a))]
+    if refusals:
+        parser.error(refusals[0])
     if not (args.data / "dataset.json").is_file():
         parser.error(f"--data {args.data}: no dataset.json (make it with `make evaluate` or generate_dataset)")
     started = time.perf_counter()

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from fault_monitor.dataset import Dataset, DatasetError
-from fault_monitor.labels import HEALTHY, MAX_ALPHA
+from fault_monitor.labels import HEALTHY, alpha_refusal
 from fault_monitor.metrics import (confusion_table, healthy_claims, hidden_share_by_joint, hidden_share_table,
                                    observability_summary, per_class_table, plot_confusion, script_lines, summarize)
 from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model, probabilities
@@ -108,8 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.hop < 1:
         parser.error("--hop must be >= 1")
-    if args.alpha is not None and not 0.0 <= args.alpha <= MAX_ALPHA:   # NaN fails too
-        parser.error(f"--alpha must lie in [0, {MAX_ALPHA:g}], got {args.alpha}")
+    if alpha_refusal("--alpha", args.alpha):
+        parser.error(alpha_refusal("--alpha", args.alpha))
     if args.alpha is not None and args.raw:
         parser.error("--raw is --alpha 0: give one of them")
     try:

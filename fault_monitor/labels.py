@@ -62,11 +62,22 @@ LABELS: tuple[FaultLabel, ...] = (
 )
 NUM_CLASSES = len(LABELS)
 MAX_ALPHA = 4.0     # the operating point weighs the classes by their prior to at most this power
+
 HEALTHY = LABELS[-1]
 FAULTS = tuple(label for label in LABELS if label.is_fault)
 CODES = tuple(label.code for label in LABELS)
 
 _BY_KEY = {label.code.lower(): label for label in LABELS} | {label.name: label for label in LABELS}
+
+
+def alpha_refusal(flag: str, alpha: float | None) -> str:
+    """Return why `alpha` cannot be a power of the prior ("" when it can, or when None: the model's own).
+
+    The one check behind every command line's --alpha (evaluate, replay, the benches).
+    """
+    if alpha is None or 0.0 <= alpha <= MAX_ALPHA:   # NaN fails the comparison
+        return ""
+    return f"{flag} must lie in [0, {MAX_ALPHA:g}], got {alpha}"
 
 
 class UnknownLabelError(ValueError):

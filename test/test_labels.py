@@ -32,3 +32,11 @@ def test_readme_table_matches_the_code():
 
     readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
     assert markdown_table() in readme
+
+
+def test_alpha_refusal_is_the_one_check_behind_every_alpha_flag():
+    from fault_monitor.labels import MAX_ALPHA, alpha_refusal
+    assert alpha_refusal("--alpha", None) == "" and alpha_refusal("--alpha", 0.0) == ""
+    assert alpha_refusal("--alpha", MAX_ALPHA) == ""
+    assert alpha_refusal("--alphas", float("nan")) == "--alphas must lie in [0, 4], got nan"
+    assert alpha_refusal("--alpha", -1.0) == "--alpha must lie in [0, 4], got -1.0"

@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from dataclasses import dataclass, field
 
-from fault_monitor.labels import MAX_ALPHA
+from fault_monitor.labels import alpha_refusal
 
 STATES, COMMANDS, TRUTH = "/joint_states", "/joint_commands", "/fault_truth"
 LABEL_TOPIC, DIAGNOSTICS_TOPIC = "/fault_label", "/diagnostics"
@@ -58,8 +58,8 @@ class ReplayOptions:
     def __post_init__(self) -> None:
         if self.threads < 1:
             raise UsageError(f"--threads must be >= 1, got {self.threads}")
-        if self.alpha is not None and not 0.0 <= self.alpha <= MAX_ALPHA:   # NaN fails too
-            raise UsageError(f"--alpha must lie in [0, {MAX_ALPHA:g}], got {self.alpha}")
+        if alpha_refusal("--alpha", self.alpha):
+            raise UsageError(alpha_refusal("--alpha", self.alpha))
         if self.payload_kg is not None and not (math.isfinite(self.payload_kg) and
                                                 0.0 <= self.payload_kg <= MAX_PAYLOAD_KG):
             raise UsageError(f"--payload must be a finite mass in 0..{MAX_PAYLOAD_KG:g} kg, got {self.payload_kg}")
