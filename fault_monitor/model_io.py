@@ -99,7 +99,7 @@ class LoadedModel:
         point = self.meta.get("operating_point")
         if not point:
             raise ModelLoadError(f"{self.path}: no operating_point (class prior) in its metadata to re-weight by")
-        moved = {key: value for key, value in point.items() if key != "class_alpha"} | {"alpha": float(alpha)}
+        moved = uniform_operating_point(point, alpha)
         self.log_prior = log_prior_of(moved, metadata_path(self.path))
         self.meta = {**self.meta, "operating_point": moved}
 
@@ -192,6 +192,14 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
         raise ModelLoadError(f"{meta_path}: residual noise has {len(spec.residual.noise)} values for "
                              f"{spec.joints} joints")
     return spec, observability, log_prior_of(meta.get("operating_point"), meta_path)
+
+
+CLASS_ALPHA_KEYS = ("class_alpha", "class_alpha_chosen_by")   # a class-wise operating point's own keys
+
+
+def uniform_operating_point(point: dict, alpha: float) -> dict:
+    """Return `point` with the power `alpha` for every class (its class-wise keys dropped)."""
+    return {key: value for key, value in point.items() if key not in CLASS_ALPHA_KEYS} | {"alpha": float(alpha)}
 
 
 def class_powers(point: dict) -> np.ndarray:

@@ -17,7 +17,7 @@ from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.dataset import Dataset
 from fault_monitor.labels import NUM_CLASSES
 from fault_monitor.metrics import observability_summary, plot_curves, summarize
-from fault_monitor.model_io import save_model
+from fault_monitor.model_io import log_prior_of, save_model
 from fault_monitor.training import History, TrainConfig, predict_logits
 from fault_monitor.version import code_version
 from fault_monitor.windows import WindowSet
@@ -62,7 +62,7 @@ def describe_and_save(model: DCNN, dataset: Dataset, windows: WindowSet, history
                       hop: int, out: Path, command: str) -> dict:
     train, val, test = windows.of_split("train"), windows.of_split("val"), windows.of_split("test")
     operating_point = choose_operating_point(model, train, val)
-    log_prior = operating_point["alpha"] * np.log(np.asarray(operating_point["class_prior"]))
+    log_prior = log_prior_of(operating_point, out)
     spec = windows.spec
     meta = {
         "architecture": "DCNN", "window": model.window, "channels": spec.channels, "input": spec.to_dict(),

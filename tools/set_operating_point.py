@@ -19,7 +19,7 @@ from pathlib import Path
 
 from fault_monitor.labels import get_label
 from fault_monitor.model_io import (ModelLoadError, class_powers, describe_operating_point, load_model,
-                                    log_prior_of, metadata_path)
+                                    log_prior_of, metadata_path, uniform_operating_point)
 
 
 def parse_class_alpha(items: list[str]) -> dict[int, float]:
@@ -49,12 +49,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     path = metadata_path(model.path)
     meta = json.loads(path.read_text())
-    point = dict(meta.get("operating_point") or {})
-    if not point:
+    if not meta.get("operating_point"):
         print(f"set_operating_point: {path}: no operating_point (class prior) to re-weight", file=sys.stderr)
         return 2
-    point.pop("class_alpha", None)
-    point.pop("class_alpha_chosen_by", None)
+    point = uniform_operating_point(meta["operating_point"], meta["operating_point"]["alpha"])
     if not args.clear:
         powers = class_powers(point)
         for index, power in parse_class_alpha(args.class_alpha).items():
