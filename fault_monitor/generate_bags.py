@@ -33,7 +33,6 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 from fault_monitor.bag import BagError, BagWriter
@@ -42,6 +41,7 @@ from fault_monitor.labels import FAULTS
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.scenarios import SCENARIO_DIR, Scenario, ScenarioError, load_scenario, scenario_files
 from fault_monitor.version import code_version
+from fault_monitor.worker_pool import pool_context
 from sim_joint.faults import JointFault
 from sim_joint.interface import PARAMETERS, STREAM_QOS, TRUTH_QOS
 from sim_joint.messages import TruthTracker, joint_state
@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         if workers == 1:
             results = list(map(_work, jobs))
         else:
-            with get_context("fork").Pool(workers) as pool:
+            with pool_context().Pool(workers) as pool:
                 results = pool.map(_work, jobs)
     except BagError as exc:
         print(f"generate_bags: {exc}", file=sys.stderr)

@@ -18,7 +18,6 @@ and dSensor are blanked, and their label keeps only the sensor side.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 
 import numpy as np
 
@@ -29,6 +28,7 @@ from fault_monitor.model_input import InputSpec
 from fault_monitor.observability import HIDDEN_MODES, SIGNAL, ObservabilityConfig, canonical_labels, hidden_modes
 from fault_monitor.residuals import RESIDUAL_FIELDS, WARM_UP_SAMPLES, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
+from fault_monitor.worker_pool import pool_context
 
 SPLIT_CODES = {"train": 0, "val": 1, "test": 2}
 PAPER_SPLIT = (0.7, 0.2, 0.1)
@@ -151,7 +151,7 @@ def _all_signals(dataset: Dataset, spec: InputSpec, wanted: list[int], workers: 
     jobs = [(dataset.root, i, spec, names) for i in wanted]
     if workers <= 1 or len(jobs) < 4:
         return dict(map(_episode_job, jobs))
-    with get_context("fork").Pool(workers) as pool:
+    with pool_context().Pool(workers) as pool:
         return dict(pool.imap_unordered(_episode_job, jobs, chunksize=4))
 
 

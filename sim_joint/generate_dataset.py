@@ -25,7 +25,6 @@ import os
 import sys
 import time
 from dataclasses import replace
-from multiprocessing import get_context
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
@@ -33,6 +32,7 @@ from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
 from fault_monitor.output_paths import OutputPathError, prepare_directory
+from fault_monitor.worker_pool import pool_context
 from sim_joint.calibration_run import CALIBRATION_SEGMENT_S, CALIBRATION_SEGMENTS, calibrate_episode, calibration_array
 from sim_joint.integrator import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
 from sim_joint.mismatch import MAX_MISMATCH
@@ -91,7 +91,7 @@ def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = Non
         results = map(_work, jobs)
         pool = None
     else:
-        pool = get_context("fork").Pool(workers)
+        pool = pool_context().Pool(workers)
         results = pool.imap_unordered(_work, jobs)
     try:
         for record, cpu_s in results:

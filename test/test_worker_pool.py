@@ -1,0 +1,61 @@
+"""worker_pool: a process holding torch, ONNX Runtime or rclpy threads never forks its workers.
+
+fe74283's fresh clone hung in test_shipped_model: `build_windows` forked its signal workers
+after `load_model` in the same process and one waited forever on a lock a thread of the
+parent had held at the fork. Each check runs in a fresh interpreter: pytest's own process has
+imported torch long before, and a hang must fail by its timeout, not stall the suite.
+"""
+
+import subprocess
+import sys
+import textwrap
+
+from fault_monitor.worker_pool import FORK_UNSAFE_MODULES
+
+TIMEOUT_S = 240
+
+
+def run_python(code: str) -> str:
+    try:
+        done = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
+                              timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f"hung for {TIMEOUT_S} s: {exc.stdout}{exc.stderr}") from None
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_forks_until_a_fork_unsafe_module_is_loaded():
+    out = run_python("""
+        import numpy, pinocchio
+        import fault_monitor.windows, sim_joint.generate_dataset   # the generators' own imports
+        from fault_monitor.worker_pool import pool_context
+        print(pool_context().get_start_method())
+        for name in ("torch", "onnxruntime", "rclpy"):
+            __import__(name)
+            print(name, pool_context().get_start_method())
+    """).split()
+    assert out == ["fork", "torch", "spawn", "onnxruntime", "spawn", "rclpy", "spawn"]
+    assert set(FORK_UNSAFE_MODULES) == {"torch", "onnxruntime", "rclpy"}
+
+
+def test_windows_built_by_workers_after_a_model_ran_match_one_process(tmp_path):
+    out = run_python(f"""
+        import numpy as np, torch
+        from pathlib import Path
+        from fault_monitor.dataset import Dataset
+        from fault_monitor.model_io import load_model
+        from fault_monitor.windows import build_windows
+        from sim_joint.generate_dataset import generate
+        model = load_model()
+        torch.ones(512, 512) @ torch.ones(512, 512)          # the intra-op pool is running
+        root = Path({str(tmp_path / "d")!r})
+        generate("generalization", root, seed=5, num_episodes=4, workers=2, progress=False, calibration=False)
+        data = Dataset(root)
+        one = build_windows(data, model.window, 128, model.spec, workers=1)
+        for _ in range(2):                                   # twice: the hang came on a later call
+            two = build_windows(data, model.window, 128, model.spec, workers=2)
+            assert np.array_equal(one.signals, two.signals) and np.array_equal(one.label, two.label)
+        print(len(one), len(data.records))
+    """).split()
+    assert int(out[0]) > 0 and out[1] == "4"
