@@ -41,7 +41,7 @@ from fault_monitor.labels import FAULTS
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.scenarios import SCENARIO_DIR, Scenario, ScenarioError, load_scenario, scenario_files
 from fault_monitor.version import code_version
-from fault_monitor.worker_pool import pool_context
+from fault_monitor.worker_pool import map_jobs
 from sim_joint.faults import JointFault
 from sim_joint.interface import PARAMETERS, STREAM_QOS, TRUTH_QOS
 from sim_joint.messages import TruthTracker, joint_state
@@ -279,11 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(str(f), str(args.out), args.duration, args.compression_level) for f in files]
     workers = min(args.workers or os.cpu_count() or 1, len(jobs))
     try:
-        if workers == 1:
-            results = list(map(_work, jobs))
-        else:
-            with pool_context().Pool(workers) as pool:
-                results = pool.map(_work, jobs)
+        results = list(map_jobs(_work, jobs, workers))
     except BagError as exc:
         print(f"generate_bags: {exc}", file=sys.stderr)
         return 1

@@ -28,7 +28,7 @@ from fault_monitor.model_input import InputSpec
 from fault_monitor.observability import HIDDEN_MODES, SIGNAL, ObservabilityConfig, canonical_labels, hidden_modes
 from fault_monitor.residuals import RESIDUAL_FIELDS, WARM_UP_SAMPLES, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
-from fault_monitor.worker_pool import pool_context
+from fault_monitor.worker_pool import map_jobs
 
 SPLIT_CODES = {"train": 0, "val": 1, "test": 2}
 PAPER_SPLIT = (0.7, 0.2, 0.1)
@@ -149,10 +149,7 @@ def _episode_job(args) -> tuple[int, np.ndarray]:
 def _all_signals(dataset: Dataset, spec: InputSpec, wanted: list[int], workers: int) -> dict[int, np.ndarray]:
     names = tuple(dataset.header.get("joint_names", ()))
     jobs = [(dataset.root, i, spec, names) for i in wanted]
-    if workers <= 1 or len(jobs) < 4:
-        return dict(map(_episode_job, jobs))
-    with pool_context().Pool(workers) as pool:
-        return dict(pool.imap_unordered(_episode_job, jobs, chunksize=4))
+    return dict(map_jobs(_episode_job, jobs, workers if len(jobs) >= 4 else 1, ordered=False, chunksize=4))
 
 
 def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_label_fraction: float = 0.25,

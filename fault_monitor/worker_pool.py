@@ -1,22 +1,29 @@
-"""The multiprocessing context of the package's worker pools: fork only a process that is safe to fork.
+"""The package's worker pools: forked processes where forking is safe, this process where it is not.
 
 A forked child gets a copy of every lock of its parent but only the thread that forked. A lock
 that another thread held at the fork is never released in the child, and the worker hangs
-(seen in `build_windows` after `load_model`: torch's and ONNX Runtime's intra-op thread
-pools, and rclpy's DDS threads, install no fork handlers). OpenBLAS, which numpy starts at
-import, does: a process with only numpy and Pinocchio (the dataset and bag generators from
-their command line) forks safely and cheaply. Any process that loaded one of
-`FORK_UNSAFE_MODULES` gets "spawn": fresh workers that pay their own imports (about 1.5 s for
-the residual front end) and share no lock.
+(seen in `build_windows` after `load_model`): torch's and ONNX Runtime's intra-op thread
+pools and rclpy's DDS threads install no fork handlers. OpenBLAS, which numpy starts at
+import, does, so a process with only numpy and Pinocchio (the dataset and bag generators from
+their command line) forks safely. A process that loaded one of `FORK_UNSAFE_MODULES` runs its
+jobs itself instead. Not "spawn": a spawned worker re-runs the caller's main script, so a
+script without an `if __name__ == "__main__"` guard respawned failing workers forever; and
+spawned workers pay their imports (about 1.5 s each), which cost more than the second core
+saved on the 100 unseen episodes (13.4 s with two spawned workers, 13.3 s in one process,
+7.8 s with two forked ones).
 """
 
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Iterable, Iterator
 from multiprocessing import get_context
-from multiprocessing.context import BaseContext
+from typing import TypeVar
 
 FORK_UNSAFE_MODULES = ("torch", "onnxruntime", "rclpy")
+
+Job = TypeVar("Job")
+Result = TypeVar("Result")
 
 
 def fork_unsafe_modules() -> list[str]:
@@ -24,9 +31,24 @@ def fork_unsafe_modules() -> list[str]:
     return [name for name in FORK_UNSAFE_MODULES if name in sys.modules]
 
 
-def pool_context() -> BaseContext:
-    """Choose fork while no fork-unsafe module is loaded, spawn after."""
-    return get_context("spawn" if fork_unsafe_modules() else "fork")
+def worker_count(requested: int) -> int:
+    """How many processes `map_jobs` runs for `requested`: 1 (this one) once a fork-unsafe module is loaded."""
+    return 1 if fork_unsafe_modules() else max(1, requested)
 
 
-__all__ = ["FORK_UNSAFE_MODULES", "fork_unsafe_modules", "pool_context"]
+def map_jobs(function: Callable[[Job], Result], jobs: Iterable[Job], workers: int, ordered: bool = True,
+             chunksize: int = 1) -> Iterator[Result]:
+    """Yield `function(job)` for every job: on up to `workers` forked processes, or here (see the module doc).
+
+    `ordered` False yields each result as it is done. `function` must be a module-level callable.
+    """
+    jobs = list(jobs)
+    workers = min(worker_count(workers), len(jobs))
+    if workers <= 1:
+        yield from map(function, jobs)
+        return
+    with get_context("fork").Pool(workers) as pool:
+        yield from (pool.imap if ordered else pool.imap_unordered)(function, jobs, chunksize)
+
+
+__all__ = ["FORK_UNSAFE_MODULES", "fork_unsafe_modules", "map_jobs", "worker_count"]

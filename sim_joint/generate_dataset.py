@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
 from fault_monitor.output_paths import OutputPathError, prepare_directory
-from fault_monitor.worker_pool import pool_context
+from fault_monitor.worker_pool import map_jobs, worker_count
 from sim_joint.calibration_run import CALIBRATION_SEGMENT_S, CALIBRATION_SEGMENTS, calibrate_episode, calibration_array
 from sim_joint.integrator import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
 from sim_joint.mismatch import MAX_MISMATCH
@@ -81,29 +81,20 @@ def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = Non
               "calibration": {"segments": CALIBRATION_SEGMENTS, "segment_s": CALIBRATION_SEGMENT_S} if calibration
               else None}
     write_header(out, protocol, seed, JOINT_NAMES, STREAMS, header)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
+    workers = max(1, min(worker_count(workers or os.cpu_count() or 1), len(specs)))
     jobs = [(out, spec.to_dict(), integrator, calibration) for spec in specs]
     cpu = 0.0
     wall = time.perf_counter()
     records = []
     bar = tqdm(total=len(jobs), desc=f"{protocol} episodes", unit="ep", disable=not progress)
-    if workers == 1:
-        results = map(_work, jobs)
-        pool = None
-    else:
-        pool = pool_context().Pool(workers)
-        results = pool.imap_unordered(_work, jobs)
     try:
-        for record, cpu_s in results:
+        for record, cpu_s in map_jobs(_work, jobs, workers, ordered=False):
             append_index(out, record)
             records.append(record)
             cpu += cpu_s
             bar.update(1)
     finally:
         bar.close()
-        if pool is not None:
-            pool.close()
-            pool.join()
     wall = time.perf_counter() - wall
     simulated = sum(spec.duration_s for spec in specs)
     if calibration:  # the commissioning runs are simulated too
