@@ -17,7 +17,7 @@ import json
 import math
 import pickle
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +102,12 @@ class LoadedModel:
         moved = uniform_operating_point(point, alpha)
         self.log_prior = log_prior_of(moved, metadata_path(self.path))
         self.meta = {**self.meta, "operating_point": moved}
+
+    def at_alpha(self, alpha: float) -> LoadedModel:
+        """Return a copy at the power `alpha` for every class (`set_alpha`), sharing the weights; self is unchanged."""
+        moved = replace(self)
+        moved.set_alpha(alpha)
+        return moved
 
     def logits(self, x: np.ndarray) -> np.ndarray:
         if self.backend is not None:
@@ -210,7 +216,7 @@ def class_powers(point: dict) -> np.ndarray:
 
 
 def describe_operating_point(point: dict | None) -> str:
-    """'0.75', or '0.75 (F1 F2 F3 F5 F8 F9 0.25)' for a class-wise one: what /diagnostics and reports print."""
+    """'0.75', or '0.75 (F1 F2 F3 F5 F9 0.25)' for a class-wise one: what /diagnostics and reports print."""
     if not point:
         return "none"
     powers, alpha = class_powers(point), float(point["alpha"])

@@ -156,6 +156,25 @@ def test_alpha_labels_the_bag_at_that_operating_point(tmp_path, streams, model_p
         assert report_of(out)["model"]["alpha"] == alpha and report_of(out)["model"]["operating_point"] == point
 
 
+def test_alpha_labels_one_replay_and_leaves_the_callers_model_as_it_was(tmp_path, streams, model_path):
+    """replay_offline moved the model it was given to --alpha: the caller's next replay labelled at that point too."""
+    from fault_monitor.model_io import load_model
+    from fault_monitor.replay import ReplayOptions, replay_offline
+    bag = write_bag(tmp_path / "b.mcap", streams, n=600)
+    weighted = tmp_path / "weighted.pt"
+    weighted.write_bytes(model_path.read_bytes())
+    meta = json.loads(model_path.with_suffix(".json").read_text())
+    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75,
+                               "class_alpha": [0.75, 0.25] + [0.75] * 8}
+    weighted.with_suffix(".json").write_text(json.dumps(meta))
+    model = load_model(weighted)
+    prior = model.log_prior.copy()
+    at_zero, _ = replay_offline(bag, model, ReplayOptions(alpha=0.0, timeline=False))
+    again, _ = replay_offline(bag, model, ReplayOptions(timeline=False))
+    assert at_zero.model["operating_point"] == "0" and again.model["operating_point"] == "0.75 (F2 0.25)"
+    assert model.meta["operating_point"] == meta["operating_point"] and (model.log_prior == prior).all()
+
+
 def test_fleet_refuses_workers_below_one(tmp_path, streams, model_path, run):
     """--workers 0 was read as "the default" (all cores) and -1 was refused: both are refused now."""
     bags = [write_bag(tmp_path / f"{name}.mcap", streams, n=10) for name in ("a", "b")]

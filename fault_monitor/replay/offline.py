@@ -26,8 +26,8 @@ from fault_monitor.scoring import ScoreReport
 def replay_offline(bag: Path, model: LoadedModel, options: ReplayOptions = ReplayOptions(),
                    out: Path | None = None, write_bag: bool = True) -> tuple[ReplayReport, ScoreReport | None]:
     start = time.perf_counter()
-    if options.alpha is not None:     # the labels at this operating point, as the monitor's operating_point_alpha
-        model.set_alpha(options.alpha)
+    if options.alpha is not None:     # this replay's labels at that point (the monitor's operating_point_alpha)
+        model = model.at_alpha(options.alpha)
     session, read, payload = run_session(Path(bag), model, options, out if write_bag else None)
     present = {session.routes[t][0] for t in session.routes}
     if STATES not in present:
