@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -51,6 +51,14 @@ $(GENERALIZATION): | $(STAMP)
 UNSEEN := data/unseen/dataset.json
 $(UNSEEN): | $(STAMP)
 	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261215 --out data/unseen
+
+# Validation episodes for the operating point (a third seed, no mismatch): where the shipped
+# class-wise powers were confirmed against the runner-up (README, "The operating point").
+VALIDATION := data/validation/dataset.json
+$(VALIDATION): | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261223 --out data/validation
+validation: $(STAMP) $(VALIDATION)
+	$(BIN)/evaluate --data data/validation --split all --hop 64 --out results/validation_20261223/shipped
 
 # Benchmarks quoted in README.md (each prints its figures and writes results/).
 bench: $(STAMP) $(GENERALIZATION)

@@ -394,7 +394,7 @@ def onset_episode(model: LoadedModel, label, i: int, rng: np.random.Generator, t
             "said": event.first_label, "alarms_before_onset": len(report.false_alarms) - len(during),
             "bystander_alarms": sum(fa.joint != event.joint for fa in during),
             "own_joint_alarms": sum(fa.joint == event.joint for fa in during),
-            "fault": label.code, "onset_s": round(onset_s, 3), "delay_ms_all": event.delay_ms,
+            "fault": label.code, "onset_s": round(onset_s, 3),
             "alarms": [{"joint": fa.joint, "label": fa.predicted, "ms_after_onset": (fa.stamp_ns - event.onset_ns) / MS}
                        for fa in report.false_alarms]}
 

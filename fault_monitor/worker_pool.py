@@ -2,15 +2,16 @@
 
 A forked child gets a copy of every lock of its parent but only the thread that forked. A lock
 that another thread held at the fork is never released in the child, and the worker hangs
-(seen in `build_windows` after `load_model`): torch's and ONNX Runtime's intra-op thread
-pools and rclpy's DDS threads install no fork handlers. OpenBLAS, which numpy starts at
-import, does, so a process with only numpy and Pinocchio (the dataset and bag generators from
-their command line) forks safely. A process that loaded one of `FORK_UNSAFE_MODULES` runs its
-jobs itself instead. Not "spawn": a spawned worker re-runs the caller's main script, so a
-script without an `if __name__ == "__main__"` guard respawned failing workers forever; and
-spawned workers pay their imports (about 1.5 s each), which cost more than the second core
-saved on the 100 unseen episodes (13.4 s with two spawned workers, 13.3 s in one process,
-7.8 s with two forked ones).
+(seen in `build_windows` after `load_model`, intermittently). torch's intra-op pool (GNU
+OpenMP), ONNX Runtime's and rclpy's DDS threads are not documented as safe to fork under;
+OpenBLAS, which numpy starts at import, registers fork handlers, so a process with only
+numpy and Pinocchio (the dataset and bag generators from their command line) forks safely. A
+process that loaded one of `FORK_UNSAFE_MODULES` runs its jobs itself instead. Not "spawn":
+a spawned worker re-runs the caller's main script, so a script without an `if __name__ ==
+"__main__"` guard respawned failing workers forever. The price, measured by
+bench/bench_windows.py on the 100 unseen episodes: build_windows takes 1.05x its one-process
+time once torch is loaded, against 0.63x on two forked workers (two spawned workers would
+have made the episodes' signals 0.74x as long as in one process).
 """
 
 from __future__ import annotations

@@ -20,16 +20,18 @@ UNSEEN_SEED = 20261212  # never used to generate training data (the shipped mode
 UNSEEN_EPISODES = 30
 
 # Measured with the shipped model at its class-wise operating point on these 30 episodes
-# (observable balanced 98.0 %, set accuracy 98.4 % at a mean set size 1.20, balanced 85.7 %,
-# healthy windows 95.5 % F10; at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the
-# test guards against a regression below them, less a margin. The healthy windows called a
+# (observable balanced 98.4 %, set accuracy 98.8 % at a mean set size 1.20, balanced 86.4 %,
+# healthy windows 95.5 % F10; with F8 at 0.25 too, the previous release: 98.0 / 98.4 / 85.7 /
+# 95.5 %; at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the test guards against
+# a regression below them, less a margin of 2-3 points (another backend or BLAS can move the
+# windows at a class boundary). The healthy windows called a
 # fault are neighbours of a fault that the tracker's holds keep unlabelled online (0 in
 # bench_monitor). The issue's targets and where they are missed: README "Targets: met and
 # missed" and models/README.md.
-MIN_OBSERVABLE_BALANCED = 0.95
-MIN_SET_ACCURACY = 0.96
+MIN_OBSERVABLE_BALANCED = 0.96
+MIN_SET_ACCURACY = 0.97
 MAX_MEAN_SET_SIZE = 1.30
-MIN_BALANCED = 0.82
+MIN_BALANCED = 0.83
 MIN_HEALTHY_RECALL = 0.93
 
 

@@ -67,3 +67,10 @@ def test_windows_built_with_workers_after_a_model_ran_match_one_process(tmp_path
         print(len(one), len(data.records), stats["workers"])
     """).split()   # a script without a __main__ guard, as users write them: spawned workers would re-run it
     assert int(out[0]) > 0 and out[1:] == ["4", "1"]
+
+
+def test_bench_windows_refuses_a_missing_dataset_by_name(tmp_path):
+    from conftest import REPO
+    done = subprocess.run([sys.executable, str(REPO / "bench" / "bench_windows.py"), "--data", str(tmp_path / "none")],
+                          capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert done.returncode == 2 and "none has no dataset" in done.stderr and "Traceback" not in done.stderr

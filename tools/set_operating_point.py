@@ -1,13 +1,15 @@
 """Give a model a class-wise operating point: some classes' prior to another power than alpha.
 
     .venv/bin/python tools/set_operating_point.py --model models/dcnn.pt \
-        --class-alpha F1=0.25 F2=0.25 F3=0.25 F5=0.25 F8=0.25 F9=0.25
+        --class-alpha F1=0.25 F2=0.25 F3=0.25 F5=0.25 F9=0.25
 
 The weights are untouched (same sha256 and model_id); the metadata's operating_point gains
 `class_alpha` (one power per class; the classes not named keep alpha) and says how it was
 chosen. `--clear` removes it again. The shipped model's was chosen on bench_monitor's onsets
-(README, "The operating point"): the sensor-side classes need the lower power to be found
-in time, the actuator-only ones do not, and at the lower power they labelled a healthy arm.
+and confirmed on validation episodes of a seed of their own (README, "The operating point"):
+the sensor-side classes need the lower power to be found in time, the actuator-only ones do
+not, and at the lower power they labelled a healthy arm; F8 (mixed offset) keeps alpha, or
+it takes F6's windows and delays F6's onsets.
 """
 
 from __future__ import annotations
