@@ -139,17 +139,24 @@ def test_bad_options_are_refused(tmp_path, streams, model_path, run):
         assert "Traceback" not in result.stderr
 
 
+CLASS_WISE_POINT = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75, "class_alpha": [0.75, 0.25] + [0.75] * 8}
+
+
+def weighted_copy(model_path, tmp_path):
+    """A copy of the test model with a class-wise operating point: "0.75 (F2 0.25)"."""
+    weighted = tmp_path / "weighted.pt"
+    weighted.write_bytes(model_path.read_bytes())
+    meta = json.loads(model_path.with_suffix(".json").read_text()) | {"operating_point": CLASS_WISE_POINT}
+    weighted.with_suffix(".json").write_text(json.dumps(meta))
+    return weighted
+
+
 def test_alpha_labels_the_bag_at_that_operating_point(tmp_path, streams, model_path, run):
     """--alpha is the monitor's operating_point_alpha for a replay; the report says which one labelled the bag."""
     bag = write_bag(tmp_path / "b.mcap", streams, n=600)
     without = run([bag, "--model", model_path, "--no-output", "--alpha", "0.5"])
     assert without.returncode == 1 and "no operating_point" in without.stderr and "Traceback" not in without.stderr
-    weighted = tmp_path / "weighted.pt"
-    weighted.write_bytes(model_path.read_bytes())
-    meta = json.loads(model_path.with_suffix(".json").read_text())
-    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75,
-                               "class_alpha": [0.75, 0.25] + [0.75] * 8}
-    weighted.with_suffix(".json").write_text(json.dumps(meta))
+    weighted = weighted_copy(model_path, tmp_path)
     for args, alpha, point in (([], 0.75, "0.75 (F2 0.25)"), (["--alpha", "0"], 0.0, "0")):
         out = tmp_path / f"out_{alpha}.mcap"
         assert run([bag, "--model", weighted, "--out", out, *args]).returncode == 0
@@ -161,18 +168,13 @@ def test_alpha_labels_one_replay_and_leaves_the_callers_model_as_it_was(tmp_path
     from fault_monitor.model_io import load_model
     from fault_monitor.replay import ReplayOptions, replay_offline
     bag = write_bag(tmp_path / "b.mcap", streams, n=600)
-    weighted = tmp_path / "weighted.pt"
-    weighted.write_bytes(model_path.read_bytes())
-    meta = json.loads(model_path.with_suffix(".json").read_text())
-    meta["operating_point"] = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75,
-                               "class_alpha": [0.75, 0.25] + [0.75] * 8}
-    weighted.with_suffix(".json").write_text(json.dumps(meta))
+    weighted = weighted_copy(model_path, tmp_path)
     model = load_model(weighted)
     prior = model.log_prior.copy()
     at_zero, _ = replay_offline(bag, model, ReplayOptions(alpha=0.0, timeline=False))
     again, _ = replay_offline(bag, model, ReplayOptions(timeline=False))
     assert at_zero.model["operating_point"] == "0" and again.model["operating_point"] == "0.75 (F2 0.25)"
-    assert model.meta["operating_point"] == meta["operating_point"] and (model.log_prior == prior).all()
+    assert model.meta["operating_point"] == CLASS_WISE_POINT and (model.log_prior == prior).all()
 
 
 def test_fleet_refuses_workers_below_one(tmp_path, streams, model_path, run):
