@@ -38,7 +38,7 @@ def feed(tracker, codes, h, jump=0.0, commands=True, start=0):
     for i, c in enumerate(codes):
         stamp = (start + i) * 50 * MS
         tracker.note_jumps([jump if i == 0 else 0.0], stamp)
-        decisions.append(tracker.classified(0, p_of(c), h, commands, stamp))
+        decisions.append(tracker.classify_hop([(0, p_of(c), h)], commands, stamp)[0])
     return decisions
 
 
@@ -48,7 +48,7 @@ def test_debounce_needs_k_agreeing_confident_windows():
     assert d[-1].label is None and d[-1].state is State.CLASSIFIED
     d = feed(t, ["F6"], VISIBLE, start=2)
     assert d[0].label is get_label("F6") and d[0].since_ns == 100 * MS
-    weak = t.classified(0, p_of("F1", 0.3), VISIBLE, True, 150 * MS)
+    weak = t.classify_hop([(0, p_of("F1", 0.3), VISIBLE)], True, 150 * MS)[0]
     assert weak.state is State.LOW_CONFIDENCE and weak.label is get_label("F6") and weak.raw is get_label("F1")
 
 

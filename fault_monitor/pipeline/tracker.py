@@ -158,12 +158,6 @@ class Tracker:
             self._count_window(j, probabilities, hidden, stamp_ns)
         return {j: self._decide(j, commands, stamp_ns) for j, _, _ in windows}
 
-    def classified(self, j: int, probabilities: np.ndarray, hidden: np.ndarray, commands: bool,
-                   stamp_ns: int) -> Decision:
-        """Decide one joint's hop (a hop of several joints: `classify_hop`)."""
-        self._count_window(j, probabilities, hidden, stamp_ns)
-        return self._decide(j, commands, stamp_ns)
-
     def _count_window(self, j: int, probabilities: np.ndarray, hidden: np.ndarray, stamp_ns: int) -> None:
         track = self.tracks[j]
         k = int(np.argmax(probabilities))
@@ -222,19 +216,19 @@ class Tracker:
         young = stamp_ns - run_since_ns < NEIGHBOUR_HOLD_NS
         own_jumps = self.tracks[j].jumps_ns
         own_onset = any(at >= run_since_ns - JUMP_MEMORY_NS for at in own_jumps)
-        for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
-            if k == j or t.sensor_fault is None or not t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1]:
-                continue
+
+        def holds(t: JointTrack) -> bool:   # within NEIGHBOUR_HOLD_NS, or while t's sensor label explains it
             labelled = t.current is not None and t.current.sensor in (FaultKind.GAIN, FaultKind.OFFSET)
-            if young or (labelled and not own_onset):
+            return young or (labelled and not own_onset)
+
+        for k, t in enumerate(self.tracks):   # the first joint to show a sensor fault explains later claims
+            if k != j and t.sensor_fault is not None and t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1] \
+                    and holds(t):
                 return k, NEIGHBOUR_HOLD
         own_latest = own_jumps[-1] if own_jumps else None
         for k, t in enumerate(self.tracks):   # another joint's reading stepped, this one's did not since
-            if k == j or not any(0 <= run_since_ns - at < JUMP_MEMORY_NS and (own_latest is None or own_latest < at)
-                                 for at in t.jumps_ns):
-                continue
-            labelled = t.current is not None and t.current.sensor in (FaultKind.GAIN, FaultKind.OFFSET)
-            if young or (labelled and not own_onset):
+            if k != j and any(0 <= run_since_ns - at < JUMP_MEMORY_NS and (own_latest is None or own_latest < at)
+                              for at in t.jumps_ns) and holds(t):
                 return k, JUMP_HOLD
         return None, ""
 
