@@ -12,6 +12,8 @@ monitor:
     joint_states_topic: "joint_states"
     # reference stream (position = reference, effort = commanded torque); without it: sensor-side diagnosis only (read-only)
     joint_commands_topic: "joint_commands"
+    # 'auto': reliable, and best effort for a stream whose publisher offers only that (a driver's SensorDataQoS; lost samples count as gaps); 'reliable': never best effort (/diagnostics names a publisher it cannot receive); 'best_effort': from the start (read-only)
+    input_reliability: "auto"
     # ms of sensor time between classifications
     hop_ms: 50
     # consecutive agreeing confident windows before the label changes

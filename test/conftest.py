@@ -69,12 +69,12 @@ def rclpy_context(ros_domain):
 
 
 class Spinner:
-    """A single-threaded executor of `context` spinning `nodes` in a thread of its own until close()."""
+    """An executor of `context` ('single', or the nodes' 'events') spinning `nodes` in a thread until close()."""
 
-    def __init__(self, context, *nodes, timeout_s: float = 0.02) -> None:
-        from rclpy.executors import SingleThreadedExecutor
+    def __init__(self, context, *nodes, timeout_s: float = 0.02, executor: str = "single") -> None:
+        from fault_monitor.ros.run import make_executor
 
-        self.executor = SingleThreadedExecutor(context=context)
+        self.executor = make_executor(executor, context)
         for node in nodes:
             self.executor.add_node(node)
         self.timeout_s = timeout_s

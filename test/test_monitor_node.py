@@ -20,6 +20,7 @@ from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
 
 from fault_monitor.ros.stamps import level_int, time_ns, to_time
 from fault_monitor.ros.monitor_node import MonitorNode
+from fault_monitor.ros.run import StartupError
 from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import ArmSimulator, SimConfig
 
@@ -35,19 +36,20 @@ def model_file(tmp_path_factory):
 class Harness:
     """A monitor and a test node (publisher + listener) in one process, spun in a thread."""
 
-    def __init__(self, context, model_file, **params):
+    def __init__(self, context, model_file, input_qos=QOS, matched=True, executor="single", **params):
         overrides = [Parameter("model_path", value=str(model_file))]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.monitor = MonitorNode(context=context, parameter_overrides=overrides)
         self.node = Node("tester", context=context)
-        self.states = self.node.create_publisher(JointState, "joint_states", QOS)
-        self.commands = self.node.create_publisher(JointState, "joint_commands", QOS)
+        self.states = self.node.create_publisher(JointState, "joint_states", input_qos)
+        self.commands = self.node.create_publisher(JointState, "joint_commands", input_qos)
         self.labels, self.diagnostics = [], []
         self.node.create_subscription(DiagnosticArray, "fault_label", self.labels.append, QOS)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self.diagnostics.append, QOS)
-        self.spinner = Spinner(context, self.monitor, self.node)
-        assert wait_for(lambda: self.states.get_subscription_count() and self.commands.get_subscription_count(), 30), \
-            "the monitor never subscribed /joint_states and /joint_commands"
+        self.spinner = Spinner(context, self.monitor, self.node, executor=executor)
+        if matched:
+            assert wait_for(lambda: self.states.get_subscription_count() and self.commands.get_subscription_count(),
+                            30), "the monitor never subscribed /joint_states and /joint_commands"
 
     def close(self):
         self.spinner.close()
@@ -221,6 +223,60 @@ def test_parameters_are_validated_on_set(harness):
     assert monitor.pipeline.config.debounce == 5
     result = monitor.set_parameters([Parameter("model_path", value="/tmp/x.pt")])[0]
     assert not result.successful  # read-only
+
+
+BEST_EFFORT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+@pytest.mark.parametrize("executor", ["single", "events"])
+def test_a_best_effort_publisher_is_received_best_effort(rclpy_context, model_file, streams, executor):
+    # A driver publishing with SensorDataQoS: a reliable subscription never matches it, and the monitor
+    # stayed STALE "no messages" (reproduced before input_reliability: the harness never matched). The
+    # subscription is replaced from a timer: under the node's own EventsExecutor as well.
+    h = Harness(rclpy_context, model_file, input_qos=BEST_EFFORT, executor=executor, stale_timeout=0.3)
+    try:
+        publish_run(h, streams, 21_000 * 1_000 * MS, range(800))
+        assert wait_for(lambda: any(status_values(m.status[0])["raw_label"] for m in h.labels), 10), \
+            "no classified window from a best-effort publisher"
+
+        def adapted(task):
+            status = h.latest_diagnostics(task)
+            return status is not None and int(status_values(status)["messages"]) > 0
+
+        assert wait_for(lambda: adapted("input joint_states") and adapted("input joint_commands"), 10)
+        for stream in ("joint_states", "joint_commands"):
+            values = status_values(h.latest_diagnostics(f"input {stream}"))
+            assert values["reliability"].startswith("best effort (a publisher offers only best effort"), values
+            assert values["incompatible_publishers"] == "0", values
+    finally:
+        h.close()
+
+
+def test_input_reliability_reliable_names_the_publisher_it_cannot_receive(rclpy_context, model_file, streams):
+    h = Harness(rclpy_context, model_file, input_qos=BEST_EFFORT, matched=False, input_reliability="reliable",
+                stale_timeout=0.3)
+    try:
+        def refused():
+            status = h.latest_diagnostics("input joint_states")
+            return status is not None and "offer only best effort" in status.message
+
+        publish_run(h, streams, 23_000 * 1_000 * MS, range(200))
+        assert wait_for(refused, 10), [s.message for m in h.diagnostics[-1:] for s in m.status]
+        status = h.latest_diagnostics("input joint_states")
+        values = status_values(status)
+        assert level_int(status.level) == 3 and values["messages"] == "0" and values["reliability"] == "reliable"
+        assert status.message == ("no messages (1 publisher(s) offer only best effort, which a reliable "
+                                  "subscription cannot receive (input_reliability 'auto' would subscribe best "
+                                  "effort))")
+        assert values["incompatible_publishers"] == "1"
+    finally:
+        h.close()
+
+
+def test_an_unknown_input_reliability_is_refused_at_startup(rclpy_context, model_file):
+    with pytest.raises(StartupError, match="input_reliability.*must be one of auto, reliable, best_effort"):
+        MonitorNode(context=rclpy_context, parameter_overrides=[Parameter("model_path", value=str(model_file)),
+                                                                Parameter("input_reliability", value="sometimes")])
 
 
 def run_monitor(args, env):

@@ -104,7 +104,9 @@ def render_doc(node_tables) -> str:
               "`/fault_label` keeps the last messages for late joiners: a subscriber asking for transient local "
               "durability (with the same reliable, keep-last profile) gets up to that history at once; volatile "
               "subscribers match too. sim_joint and monitor name their topics relatively, so `-r` and namespaces "
-              "remap them.",
+              "remap them. The monitor's inputs are reliable; with `input_reliability` auto (the default) a stream "
+              "whose publisher offers only best effort (a driver's SensorDataQoS) is subscribed again best effort, "
+              "since DDS never matches a reliable reader with a best-effort writer.",
               ""] + topic_table()
     return "\n".join(lines) + "\n"
 

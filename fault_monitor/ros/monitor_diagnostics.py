@@ -18,6 +18,7 @@ from fault_monitor.model_io import describe_operating_point
 from fault_monitor.observability import HIDDEN_MODES, offset_signatures
 from fault_monitor.pipeline import STREAMS, MonitorPipeline
 from fault_monitor.robot_model import RobotModel
+from fault_monitor.ros.input_reliability import InputReliability
 from fault_monitor.ros.stamps import level_byte, to_time
 from fault_monitor.stats import percentile
 from fault_monitor.verdict import JointVerdict, Level
@@ -46,8 +47,9 @@ def _status(level: Level, name: str, message: str, hardware_id: str, values: dic
 
 class DiagnosticsTask:
     def __init__(self, node_name: str, hardware_id: str, pipeline: MonitorPipeline,
-                 robot: RobotModel | None = None) -> None:
+                 robot: RobotModel | None = None, inputs: dict[str, InputReliability] | None = None) -> None:
         self.node_name = node_name
+        self.inputs = inputs or {}
         self.hardware_id = hardware_id
         self.pipeline = pipeline
         self.robot = robot
@@ -74,10 +76,13 @@ class DiagnosticsTask:
         problems = sum(c.rejected.values()) + c.gaps + c.out_of_order + c.restarts + c.jumps_forward + c.stalls
         new_problems = problems - self._last_problems[stream]
         self._last_problems[stream] = problems
+        reliability = self.inputs.get(stream)
+        qos_problem = reliability.problem() if reliability is not None else ""
         if c.messages == 0 or rate == 0.0:
             level = Level.STALE if stream == "joint_states" else Level.WARN
             message = "no messages" if stream == "joint_states" else \
                 "no messages: sensor-side diagnosis only (no actuator claims)"
+            message += f" ({qos_problem})" if qos_problem else ""
         elif rate < 0.9 * MODEL_RATE_HZ or rate > 1.1 * MODEL_RATE_HZ:
             level, message = Level.WARN, (f"{rate:.0f} Hz; the model needs {MODEL_RATE_HZ:.0f} Hz (samples 1 ms "
                                           "apart): windows will not fill and no label is given")
@@ -86,6 +91,9 @@ class DiagnosticsTask:
         else:
             level, message = Level.OK, f"{rate:.0f} Hz"
         values = {"rate_hz": f"{rate:.1f}", "model_rate_hz": f"{MODEL_RATE_HZ:.0f}"}
+        if reliability is not None:
+            values |= {"reliability": reliability.describe(),
+                       "incompatible_publishers": reliability.incompatible_publishers}
         values |= {k: v for k, v in c.as_dict().items()
                    if k not in ("rejected", "first_arrival_ns", "last_arrival_ns")}
         values |= {f"rejected_{reason}": n for reason, n in c.rejected.items()}

@@ -10,7 +10,8 @@ to the pipeline, which decodes a hop's worth at once), runs MonitorPipeline, and
 The robot model of the residual front end is the shipped URDF, the `robot_description`
 parameter (a URDF file or URDF text), or the /robot_description topic (std_msgs/String,
 transient local, as robot_state_publisher sends it) once one arrives; a description that
-cannot be used is refused with its reason and the model in use is kept.
+cannot be used is refused with its reason and the model in use is kept. An input whose publisher
+offers only best effort is subscribed best effort (input_reliability, ros/input_reliability.py).
 The node only wires parameters, subscriptions, timers and publishers; the logic lives in
 fault_monitor.pipeline and fault_monitor.ros.monitor_diagnostics, tested without spinning.
 """
@@ -18,11 +19,13 @@ fault_monitor.pipeline and fault_monitor.ros.monitor_diagnostics, tested without
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -31,13 +34,14 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
-from fault_monitor.pipeline import MonitorPipeline, PipelineConfig, PipelineOutput
+from fault_monitor.pipeline import STREAMS, MonitorPipeline, PipelineConfig, PipelineOutput
 from fault_monitor.identification import Calibration, calibrated
 from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message
+from fault_monitor.ros.input_reliability import InputReliability
 from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.ros.monitor_parameters import PARAMETERS, RUNTIME
-from fault_monitor.ros.qos import DIAGNOSTICS_QOS, FAULT_LABEL_QOS, JOINT_INPUT_QOS
+from fault_monitor.ros.qos import DIAGNOSTICS_QOS, FAULT_LABEL_QOS
 from fault_monitor.ros.params import declare, first_problem, handle_help, reject_reason
 from fault_monitor.ros.run import StartupError, run_node
 
@@ -87,13 +91,12 @@ class MonitorNode(Node):
             raise StartupError(str(exc)) from None
         self.robot_name = str(values["robot_name"])
         self.executor_kind = str(values["executor"])
-        self.diagnostics_task = DiagnosticsTask(self.get_name(), self.robot_name, self.pipeline, robot)
+        self.inputs = {stream: InputReliability(str(values["input_reliability"])) for stream in STREAMS}
+        self.input_topics = {stream: str(values[f"{stream}_topic"]) for stream in STREAMS}
+        self.diagnostics_task = DiagnosticsTask(self.get_name(), self.robot_name, self.pipeline, robot, self.inputs)
         self.label_pub = self.create_publisher(DiagnosticArray, "fault_label", FAULT_LABEL_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, values["joint_states_topic"], self._on_joint_states, JOINT_INPUT_QOS,
-                                 raw=True)
-        self.create_subscription(JointState, values["joint_commands_topic"], self._on_joint_commands,
-                                 JOINT_INPUT_QOS, raw=True)
+        self.input_subscriptions = {stream: self._subscribe_input(stream) for stream in STREAMS}
         self.robot_description_topic = str(values["robot_description_topic"])
         if model.spec.kind == "residual" and not values["robot_description"]:
             self.create_subscription(String, values["robot_description_topic"], self._on_robot_description,
@@ -107,13 +110,33 @@ class MonitorNode(Node):
                                f"{', robot ' + robot.source if robot else ''})")
 
     # -- inputs ------------------------------------------------------------------------
-    def _on_joint_states(self, data: bytes) -> None:
-        self._publish(self.pipeline.add("joint_states", data, time.perf_counter_ns()))
+    def _subscribe_input(self, stream: str):
+        events = SubscriptionEventCallbacks(incompatible_qos=functools.partial(self._on_incompatible_qos, stream))
+        return self.create_subscription(JointState, self.input_topics[stream],
+                                        functools.partial(self._on_input, stream), self.inputs[stream].qos,
+                                        event_callbacks=events, raw=True)
 
-    def _on_joint_commands(self, data: bytes) -> None:
-        self._publish(self.pipeline.add("joint_commands", data, time.perf_counter_ns()))
+    def _on_input(self, stream: str, data: bytes) -> None:
+        self._publish(self.pipeline.add(stream, data, time.perf_counter_ns()))
+
+    def _on_incompatible_qos(self, stream: str, info) -> None:
+        reliability = self.inputs[stream]
+        if reliability.resubscribe_due:   # the subscription being replaced
+            return
+        if reliability.on_incompatible(info.last_policy_kind, info.total_count):
+            self.get_logger().warn(f"/{self.input_topics[stream].lstrip('/')}: a publisher offers only best effort, "
+                                   "which a reliable subscription cannot receive: subscribing best effort instead "
+                                   "(samples lost on the way count as gaps on /diagnostics)")
+        else:
+            self.get_logger().warn(f"/{self.input_topics[stream].lstrip('/')}: {reliability.problem()}; nothing "
+                                   "arrives from it", throttle_duration_sec=10.0)
 
     def _on_tick(self) -> None:
+        for stream, reliability in self.inputs.items():
+            if reliability.resubscribe_due:   # here, not inside the subscription's own event callback
+                self.destroy_subscription(self.input_subscriptions[stream])
+                self.input_subscriptions[stream] = self._subscribe_input(stream)
+                reliability.resubscribed()
         self._publish(self.pipeline.tick(time.perf_counter_ns()))
 
     def _publish(self, out: PipelineOutput) -> None:

@@ -6,6 +6,7 @@ import math
 
 from fault_monitor.labels import MAX_ALPHA
 from fault_monitor.robot_model import DEFAULT_ARMATURE, DEFAULT_VISCOUS_FRICTION, RATED_PAYLOAD_KG
+from fault_monitor.ros.input_reliability import reliability_mode_problem
 from fault_monitor.ros.params import ParamSpec, in_range
 
 DEFAULT_JOINTS = ["shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint",
@@ -43,6 +44,10 @@ PARAMETERS = [
               read_only=True),
     ParamSpec("joint_commands_topic", "joint_commands", "reference stream (position = reference, effort = "
               "commanded torque); without it: sensor-side diagnosis only", read_only=True),
+    ParamSpec("input_reliability", "auto", "'auto': reliable, and best effort for a stream whose publisher offers "
+              "only that (a driver's SensorDataQoS; lost samples count as gaps); 'reliable': never best effort "
+              "(/diagnostics names a publisher it cannot receive); 'best_effort': from the start",
+              reliability_mode_problem, read_only=True),
     ParamSpec("hop_ms", 50, "ms of sensor time between classifications", in_range(1, 1000)),
     ParamSpec("debounce", 3, "consecutive agreeing confident windows before the label changes", in_range(1, 100)),
     ParamSpec("confidence_threshold", 0.6, "below this probability a window is WARN and does not count",

@@ -28,15 +28,15 @@ class StartupError(RuntimeError):
     """A parameter, file or model that makes a node refuse to start (printed, exit code 2)."""
 
 
-def make_executor(kind: str = "events"):
+def make_executor(kind: str = "events", context=None):
     """Return an EventsExecutor ('events': measured far cheaper on 1 kHz streams) or a SingleThreadedExecutor."""
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
 
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
 def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = None, executor: str = "events",
