@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
+from fault_monitor.classifiers.ensemble import Ensemble
 from fault_monitor.labels import CODES, MAX_ALPHA, NUM_CLASSES, label_set_signature
 from fault_monitor.model_input import InputSpec, spec_from_metadata
 from fault_monitor.observability import ObservabilityConfig
@@ -35,6 +36,7 @@ ARCHITECTURES = {"DCNN": DCNN}
 MAX_WINDOW = 16384          # 16 s at 1 kHz: beyond this a window is a mistake, not a choice
 MAX_CHANNELS = 1024
 MAX_JOINTS = 64
+MAX_MEMBERS = 16            # networks of one ensemble (classifiers/ensemble.py)
 
 
 class ModelLoadError(RuntimeError):
@@ -189,6 +191,12 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
             else ObservabilityConfig()
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelLoadError(f"{meta_path}: invalid input description ({exc!r})"[:300]) from None
+    members = meta.get("members")
+    if members is not None and (not isinstance(members, list) or not 2 <= len(members) <= MAX_MEMBERS
+                                or not all(isinstance(m, dict) and isinstance(m.get("model_id"), str)
+                                           for m in members)):
+        raise ModelLoadError(f"{meta_path}: members must list 2 to {MAX_MEMBERS} networks, each with its "
+                             f"model_id, got {members!r}"[:300])
     if names and spec.joints != len(names):
         raise ModelLoadError(f"{meta_path}: the input covers {spec.joints} joints, joint_names lists {len(names)}")
     if spec.channels != channels:
@@ -270,6 +278,21 @@ def _read_state(path: Path, meta: dict) -> dict:
     return state
 
 
+def build_module(meta: dict) -> torch.nn.Module:
+    """The untrained module that checked metadata describes: one network, or an Ensemble of `members`."""
+    def network() -> torch.nn.Module:
+        return ARCHITECTURES[meta["architecture"]](int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
+
+    members = meta.get("members")
+    return Ensemble([network() for _ in members]) if members else network()
+
+
+def describe_architecture(meta: dict) -> str:
+    """'a DCNN', or 'an ensemble of 2 DCNNs': what error messages and reports call the module."""
+    members = meta.get("members")
+    return f"an ensemble of {len(members)} {meta['architecture']}s" if members else f"a {meta['architecture']}"
+
+
 def load_model(path: str | Path | None = None, expect_window: int | None = None) -> LoadedModel:
     """Load and verify a model; raise ModelLoadError with a precise reason otherwise."""
     path = Path(path) if path is not None else default_model_path()
@@ -283,11 +306,11 @@ def load_model(path: str | Path | None = None, expect_window: int | None = None)
     if expect_window is not None and int(meta["window"]) != expect_window:
         raise ModelLoadError(f"{meta_path}: window N1 = {meta['window']}, expected {expect_window}")
     state = _read_state(path, meta)
-    module = ARCHITECTURES[meta["architecture"]](int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
+    module = build_module(meta)
     try:
         module.load_state_dict(state)
     except RuntimeError as exc:
-        raise ModelLoadError(f"{path}: weights do not fit a {meta['architecture']} with N1 = {meta['window']} "
+        raise ModelLoadError(f"{path}: weights do not fit {describe_architecture(meta)} with N1 = {meta['window']} "
                              f"and {meta['channels']} channel(s) ({str(exc).splitlines()[0]})") from None
     if not all(torch.isfinite(t).all() for t in state.values() if t.is_floating_point()):
         raise ModelLoadError(f"{path}: weights contain NaN or infinite values")

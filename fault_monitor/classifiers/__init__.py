@@ -8,6 +8,8 @@ tests look methods up by name here.
     lenet.py        LeNet-5-style 1-D CNN
     lstm.py         LSTM on the downsampled sequence
     dcnn_method.py  the seed paper's DCNN (dcnn.py), the shipped architecture
+    ensemble.py     several trained networks as one module (the mean of their log-probabilities):
+                    a model file's `members` (tools/ensemble_models.py), not a method of its own
 """
 
 from __future__ import annotations
