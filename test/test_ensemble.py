@@ -146,3 +146,52 @@ def test_weights_of_another_member_count_are_refused_by_name(tmp_path, tool):
     metadata_path(out).write_text(json.dumps(meta))
     with pytest.raises(ModelLoadError, match="weights do not fit an ensemble of 3 DCNNs"):
         load_model(out)
+
+
+def test_a_key_an_older_member_lacks_counts_as_its_default(tmp_path, tool):
+    older, newer = member(tmp_path / "a.pt", 0), member(tmp_path / "b.pt", 1)
+    meta = json.loads(metadata_path(older).read_text())
+    if meta["input"].get("residual", {}).get("estimator", {}).pop("misfit_scaling", None) is None:
+        pytest.skip("the test model's input has no estimator misfit_scaling to drop")
+    metadata_path(older).write_text(json.dumps(meta))
+    assert tool.main(["--members", str(older), str(newer), "--out", str(tmp_path / "e.pt")]) == 0
+
+
+def test_bench_ensemble_scores_the_ensemble_as_evaluate_scores_its_file(tmp_path, tool, monkeypatch):
+    from fault_monitor.evaluate import evaluate
+    from sim_joint.generate_dataset import generate
+
+    monkeypatch.syspath_prepend(str(REPO / "bench"))   # the bench scripts import their common.py
+    bench = load_script(REPO / "bench" / "bench_ensemble.py")
+    data = tmp_path / "d"
+    generate("generalization", data, seed=5, num_episodes=2, workers=1, progress=False, calibration=False)
+    paths = [member(tmp_path / f"m{seed}.pt", seed) for seed in (0, 1)]
+    members = [load_model(p) for p in paths]
+    rows = bench.dataset_rows(members, data, 64, raw=False)
+    assert [r["model"] for r in rows] == [m.model_id for m in members] + ["ensemble of 2"]
+    out = tmp_path / "e.pt"
+    assert tool.main(["--members", *map(str, paths), "--out", str(out)]) == 0
+    summary, _, _ = evaluate(load_model(out), data, split="all", hop=64)
+    seen = summary["observability"]
+    assert rows[-1]["observable balanced %"] == round(100 * seen["observable_balanced_accuracy"], 2)
+    assert rows[-1]["set accuracy %"] == round(100 * seen["set_accuracy"], 2)
+    assert rows[-1]["balanced %"] == round(100 * summary["balanced_accuracy"], 2)
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--members", "{a}", "--data", "{tmp}"], "--members needs 2 or more model files"),
+    (["--members", "{a}", "{a}", "--data", "{tmp}/none"], "none: no dataset.json"),
+    (["--members", "{a}", "{tmp}/none.pt", "--data", "{tmp}"], "none.pt: model file not found"),
+])
+def test_bench_ensemble_refuses_bad_input_by_name(tmp_path, capsys, monkeypatch, args, expected):
+    monkeypatch.syspath_prepend(str(REPO / "bench"))
+    bench = load_script(REPO / "bench" / "bench_ensemble.py")
+    a = member(tmp_path / "a.pt", 0)
+    (tmp_path / "dataset.json").write_text("{}")
+    argv = [x.format(a=a, tmp=tmp_path) for x in args]
+    try:
+        code = bench.main(argv)
+    except SystemExit as exit_info:
+        code = exit_info.code
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err and "Traceback" not in err, err

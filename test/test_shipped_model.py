@@ -58,8 +58,14 @@ def unseen(tmp_path_factory):
     return root / "d"
 
 
-def test_accuracy_on_a_generalization_dataset_never_used_in_training(model, unseen):
-    summary, windows, predicted = evaluate(model, unseen, split="all", hop=128)
+@pytest.fixture(scope="module")
+def evaluated(model, unseen):
+    """evaluate's (summary, windows, predicted) on the unseen episodes: computed once for the tests below."""
+    return evaluate(model, unseen, split="all", hop=128)
+
+
+def test_accuracy_on_a_generalization_dataset_never_used_in_training(evaluated):
+    summary, windows, predicted = evaluated
     seen = summary["observability"]
     assert seen["observable_balanced_accuracy"] >= MIN_OBSERVABLE_BALANCED, seen
     assert seen["set_accuracy"] >= MIN_SET_ACCURACY, seen
@@ -136,11 +142,11 @@ def offset_episodes(monkeypatch):
     return load_script(REPO / "bench" / "offset_episodes.py")
 
 
-def test_offset_episodes_accounts_for_every_offset_window(model, unseen, offset_episodes):
+def test_offset_episodes_accounts_for_every_offset_window(model, unseen, evaluated, offset_episodes):
     """bench/offset_episodes.py: one row per F2 episode, its windows and observable recall as evaluate scores them."""
     bench = offset_episodes
     rows = bench.episode_rows(REPO / "models" / "dcnn.pt", unseen, 128)
-    _, windows, predicted = evaluate(model, unseen, split="all", hop=128)
+    _, windows, predicted = evaluated
     offset = windows.truth == bench.OFFSET
     observable = offset & (windows.label == bench.OFFSET)
     assert rows and sum(r["windows"] for r in rows) == int(offset.sum())

@@ -1,15 +1,12 @@
-"""Join trained models into one ensemble model file (classifiers/ensemble.py).
+"""Join trained models into one ensemble model file (classifiers/ensemble.py, model_ensemble.py).
 
     .venv/bin/python tools/ensemble_models.py --members models/dcnn.pt data/exp/seed1.pt \
         --out data/exp/ensemble.pt
 
-The members must read the same input the same way: the same window, input description
-(front end, noise calibration, estimator), observability floors, joint names and class prior,
-so that one route of windows feeds them all; a member that differs is refused by name. The
-ensemble's metadata is the first member's, with `members` (each member's model_id, sha256,
-training seed and command) added and its test-split metrics dropped: they were the first
-member's, not the ensemble's (score it with `evaluate`). It keeps the first member's
-operating point, class-wise powers included.
+The members must read the same windows (same window, input, observability floors, joint
+names, and class priors within 10 %); one that does not is refused by name. The ensemble keeps
+the first member's operating point and metadata, lists its members, and drops the first
+member's test metrics (score the ensemble with `evaluate`).
 """
 
 from __future__ import annotations
@@ -17,44 +14,11 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-import time
 from pathlib import Path
 
 from fault_monitor.classifiers.ensemble import Ensemble
-from fault_monitor.model_io import MAX_MEMBERS, LoadedModel, ModelLoadError, load_model, save_model
-from fault_monitor.version import code_version
-
-# What every member must share: the windows' route and meaning (the operating point's prior included).
-SHARED = ("architecture", "window", "channels", "input", "observability", "joint_names", "labels")
-
-
-def member_record(model: LoadedModel) -> dict:
-    training = model.meta.get("training") or {}
-    return {"model_id": model.model_id, "sha256": model.meta["sha256"], "seed": training.get("seed"),
-            "best_epoch": training.get("best_epoch"), "command": model.meta.get("command")}
-
-
-def ensemble_metadata(members: list[LoadedModel], command: str) -> dict:
-    """The first member's metadata with the members listed; refuse members that read their input differently."""
-    first = members[0]
-    for other in members[1:]:
-        for key in SHARED:
-            if other.meta.get(key) != first.meta.get(key):
-                raise ModelLoadError(f"{other.path}: its {key} differs from {first.path.name}'s: the members "
-                                     "must read the same windows")
-        prior, mine = (first.meta.get("operating_point") or {}), (other.meta.get("operating_point") or {})
-        if prior.get("class_prior") != mine.get("class_prior"):
-            raise ModelLoadError(f"{other.path}: its class prior differs from {first.path.name}'s (trained on "
-                                 "other data): one operating point cannot serve both")
-        if other.meta.get("members"):
-            raise ModelLoadError(f"{other.path}: is an ensemble already; give its members instead")
-    if first.meta.get("members"):
-        raise ModelLoadError(f"{first.path}: is an ensemble already; give its members instead")
-    drop = ("sha256", "model_id", "metrics", "history", "command", "created", "code_version")
-    return {k: v for k, v in first.meta.items() if k not in drop} | {
-        "members": [member_record(m) for m in members], "metrics": {},
-        "code_version": code_version(), "command": command,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+from fault_monitor.model_ensemble import ensemble_metadata
+from fault_monitor.model_io import MAX_MEMBERS, ModelLoadError, load_model, save_model
 
 
 def main(argv: list[str] | None = None) -> int:
