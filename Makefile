@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate validation bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation ensemble bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -90,6 +90,16 @@ compare: $(STAMP) $(COMPARE_GENERALIZATION)/dataset.json
 MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
 model: $(STAMP) $(GENERALIZATION)
 	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)
+
+# The ensemble lead (README, "An ensemble of the shipped recipe's seeds"): the shipped model's recipe at
+# seeds 1 and 2, joined with the shipped model, each member and the ensemble scored on the same windows.
+ENSEMBLE_MEMBERS := data/exp/seed1.pt data/exp/seed2.pt
+data/exp/seed%.pt: | $(STAMP) $(GENERALIZATION)
+	$(BIN)/train --data data/generalization --out $@ $(filter-out --seed 0,$(MODEL_ARGS)) --seed $*
+ensemble: $(STAMP) $(UNSEEN) $(VALIDATION) $(ENSEMBLE_MEMBERS)
+	$(BIN)/python tools/ensemble_models.py --members models/dcnn.pt $(ENSEMBLE_MEMBERS) --out data/exp/ens3.pt
+	$(BIN)/python bench/bench_ensemble.py --members models/dcnn.pt $(ENSEMBLE_MEMBERS) --data data/unseen data/validation
+	$(BIN)/evaluate --model data/exp/ens3.pt --data data/unseen --split all --hop 64 --out results/ensemble_lead/ens3_unseen
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)

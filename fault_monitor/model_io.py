@@ -279,7 +279,7 @@ def _read_state(path: Path, meta: dict) -> dict:
 
 
 def build_module(meta: dict) -> torch.nn.Module:
-    """The untrained module that checked metadata describes: one network, or an Ensemble of `members`."""
+    """Return the untrained module that checked metadata describes: one network, or an Ensemble of `members`."""
     def network() -> torch.nn.Module:
         return ARCHITECTURES[meta["architecture"]](int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
 
@@ -288,7 +288,7 @@ def build_module(meta: dict) -> torch.nn.Module:
 
 
 def describe_architecture(meta: dict) -> str:
-    """'a DCNN', or 'an ensemble of 2 DCNNs': what error messages and reports call the module."""
+    """Return what error messages call the module: 'a DCNN', or 'an ensemble of 2 DCNNs'."""
     members = meta.get("members")
     return f"an ensemble of {len(members)} {meta['architecture']}s" if members else f"a {meta['architecture']}"
 
