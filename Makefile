@@ -100,6 +100,9 @@ ensemble: $(STAMP) $(UNSEEN) $(VALIDATION) $(ENSEMBLE_MEMBERS)
 	$(BIN)/python tools/ensemble_models.py --members models/dcnn.pt $(ENSEMBLE_MEMBERS) --out data/exp/ens3.pt
 	$(BIN)/python bench/bench_ensemble.py --members models/dcnn.pt $(ENSEMBLE_MEMBERS) --data data/unseen data/validation
 	$(BIN)/evaluate --model data/exp/ens3.pt --data data/unseen --split all --hop 64 --out results/ensemble_lead/ens3_unseen
+	$(BIN)/evaluate --model data/exp/ens3.pt --data data/validation --split all --hop 64 \
+		--out results/ensemble_lead/ens3_validation
+	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/ens3.pt --tag ensemble3
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)
