@@ -4,9 +4,9 @@
         --data data/unseen data/validation
 
 For every dataset the windows are built once (the members must read the same ones:
-tools/ensemble_models.py's check), every member's logits computed once, and each member and
-the ensemble of all of them (the mean of their log-probabilities, classifiers/ensemble.py)
-scored as `evaluate --split all --hop 64` scores a model: observable balanced, balanced, set
+tools/ensemble_models.py's check), and each member and the ensemble of all of them (the mean
+of their log-probabilities, classifiers/ensemble.py, as its file would load) are predicted by
+evaluate's `predict` and scored as `evaluate --split all --hop 64` scores a model: observable balanced, balanced, set
 accuracy and set size, observable recall per class, healthy windows called healthy. Every row
 uses the FIRST member's operating point (the shipped class-wise one for models/dcnn.pt), so that
 the rows differ by the networks alone; --raw scores the networks' own softmax instead. An
@@ -19,31 +19,24 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from common import print_table, write_results
 
+from fault_monitor.classifiers.ensemble import Ensemble
 from fault_monitor.dataset import Dataset, DatasetError
+from fault_monitor.evaluate import predict
 from fault_monitor.labels import CODES, HEALTHY
 from fault_monitor.metrics import observability_summary, summarize
 from fault_monitor.model_ensemble import ensemble_metadata
 from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model
 from fault_monitor.windows import WindowSet, build_windows
 
-BATCH = 512
 
-
-def log_probabilities(model: LoadedModel, windows: WindowSet) -> np.ndarray:
-    out = [model.logits(windows.batch(np.arange(s, min(s + BATCH, len(windows)))))
-           for s in range(0, len(windows), BATCH)]
-    return torch.from_numpy(np.concatenate(out)).double().log_softmax(dim=-1).numpy()
-
-
-def score_row(name: str, data: Path, log_p: np.ndarray, windows: WindowSet, log_prior: np.ndarray | None) -> dict:
-    predicted = (log_p + (log_prior if log_prior is not None else 0.0)).argmax(axis=1)
+def score_row(name: str, data: Path, predicted: np.ndarray, windows: WindowSet) -> dict:
     plain = summarize(windows.truth, predicted)
     seen = observability_summary(windows.truth, predicted, windows.hidden)
     recall = seen["observable_per_class_recall"]
@@ -58,15 +51,19 @@ def score_row(name: str, data: Path, log_p: np.ndarray, windows: WindowSet, log_
 
 
 def dataset_rows(members: list[LoadedModel], data: Path, hop: int, raw: bool) -> list[dict]:
+    """Each member at the first member's operating point, then their ensemble, by `evaluate`'s own predict."""
     first = members[0]
     windows = build_windows(Dataset(data), first.window, hop, first.spec, observability=first.observability)
     if not len(windows):
         raise DatasetError(f"{data}: no windows")
-    log_prior = None if raw else first.log_prior
-    per_member = [log_probabilities(m, windows) for m in members]
-    rows = [score_row(m.model_id, data, lp, windows, log_prior) for m, lp in zip(members, per_member)]
-    rows.append(score_row(f"ensemble of {len(members)}", data, np.mean(per_member, axis=0), windows, log_prior))
-    return rows
+    # The ensemble as loading its file would give it (classifiers/ensemble.py, model_ensemble.py); its
+    # forward pass runs the members again, which costs a second pass but keeps one route for the figures.
+    ensemble = replace(first, module=Ensemble([m.module for m in members]), backend=None,
+                       meta=ensemble_metadata(members, "bench_ensemble"))
+    models = [(m.model_id, replace(m, log_prior=first.log_prior)) for m in members]
+    models.append((f"ensemble of {len(members)}", ensemble))
+    return [score_row(name, data, predict(model, windows, operating_point=not raw), windows)
+            for name, model in models]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     try:
         members = [load_model(p) for p in args.members]
-        ensemble_metadata(members, "bench_ensemble")   # the check that admits members into one file
+        ensemble_metadata(members, "bench_ensemble")   # refuse misfit members before any window is built
         rows = [row for data in args.data for row in dataset_rows(members, data, args.hop, args.raw)]
     except (ModelLoadError, DatasetError) as exc:
         print(f"bench_ensemble: {exc}", file=sys.stderr)
