@@ -115,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.out:
             prepare_directory(args.out, "--out", create=False)   # refused before the evaluation, not after it
+        Dataset(args.data)    # a missing or damaged dataset is refused before the weights (and torch) load
         model = load_model(args.model)
         if args.alpha is not None:
             model.set_alpha(args.alpha)

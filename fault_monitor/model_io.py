@@ -13,6 +13,7 @@ not a list of names, a file carrying pickled code).
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import math
 import pickle
@@ -20,19 +21,22 @@ import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
-from fault_monitor.classifiers.dcnn import DCNN
-from fault_monitor.classifiers.ensemble import Ensemble
+import numpy as np
+
 from fault_monitor.labels import CODES, MAX_ALPHA, NUM_CLASSES, label_set_signature
 from fault_monitor.model_input import InputSpec, spec_from_metadata
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.resources import share_path
 
+if TYPE_CHECKING:
+    import torch
+
 FORMAT = "fault_monitor.model/1"
 DEFAULT_MODEL = "models/dcnn.pt"
-ARCHITECTURES = {"DCNN": DCNN}
+# name -> the module defining it; imported (with torch) only when weights are read
+ARCHITECTURES = {"DCNN": "fault_monitor.classifiers.dcnn"}
 MAX_WINDOW = 16384          # 16 s at 1 kHz: beyond this a window is a mistake, not a choice
 MAX_CHANNELS = 1024
 MAX_JOINTS = 64
@@ -114,6 +118,8 @@ class LoadedModel:
     def logits(self, x: np.ndarray) -> np.ndarray:
         if self.backend is not None:
             return self.backend.logits(x)
+        import torch
+
         with torch.inference_mode():
             return self.module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
 
@@ -136,6 +142,8 @@ def probabilities(logits: np.ndarray, log_prior: np.ndarray | None) -> np.ndarra
 
 def save_model(module: torch.nn.Module, path: str | Path, meta: dict) -> dict:
     """Write the state_dict and its metadata; returns the metadata as written."""
+    import torch
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(module.state_dict(), path)
@@ -264,6 +272,8 @@ def _read_state(path: Path, meta: dict) -> dict:
     if sha256_of(path) != digest:  # before anything is unpickled
         raise ModelLoadError(f"{path}: contents do not match {metadata_path(path).name} (SHA-256 differs): "
                              "the weights were replaced or damaged")
+    import torch   # only here: help, metadata checks and their refusals never pay its import (~2 s)
+
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -280,8 +290,12 @@ def _read_state(path: Path, meta: dict) -> dict:
 
 def build_module(meta: dict) -> torch.nn.Module:
     """Return the untrained module that checked metadata describes: one network, or an Ensemble of `members`."""
+    from fault_monitor.classifiers.ensemble import Ensemble
+
+    architecture = getattr(importlib.import_module(ARCHITECTURES[meta["architecture"]]), meta["architecture"])
+
     def network() -> torch.nn.Module:
-        return ARCHITECTURES[meta["architecture"]](int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
+        return architecture(int(meta["window"]), int(meta["channels"]), NUM_CLASSES)
 
     members = meta.get("members")
     return Ensemble([network() for _ in members]) if members else network()
@@ -312,7 +326,7 @@ def load_model(path: str | Path | None = None, expect_window: int | None = None)
     except RuntimeError as exc:
         raise ModelLoadError(f"{path}: weights do not fit {describe_architecture(meta)} with N1 = {meta['window']} "
                              f"and {meta['channels']} channel(s) ({str(exc).splitlines()[0]})") from None
-    if not all(torch.isfinite(t).all() for t in state.values() if t.is_floating_point()):
+    if not all(bool(t.isfinite().all()) for t in state.values() if t.is_floating_point()):
         raise ModelLoadError(f"{path}: weights contain NaN or infinite values")
     module.eval()
     return LoadedModel(module=module, meta=meta, path=path, spec=spec, observability=observability,

@@ -17,8 +17,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import torch
-
 from fault_monitor.bag import BagMessage, BagWriter, decode_message, open_bag
 from fault_monitor.labels import UnknownLabelError, get_label
 from fault_monitor.model_io import LoadedModel
@@ -173,6 +171,8 @@ def robot_for(model: LoadedModel, monitored: tuple[str, ...], payload: Payload,
 
 def set_threads(threads: int) -> None:
     """Torch threads of this process: replay is a tool process, so it owns the setting."""
+    import torch   # here, not at the top: `replay --help` and refused arguments never pay its import
+
     torch.set_num_threads(threads)
 
 
