@@ -74,8 +74,9 @@ def test_dataset_files_hold_every_stream_and_parameter(small_datasets):
 
 
 def test_generation_is_deterministic(tmp_path):
-    generate("generalization", tmp_path / "a", seed=9, num_episodes=2, workers=1, progress=False)
-    generate("generalization", tmp_path / "b", seed=9, num_episodes=2, workers=2, progress=False)
+    # Without the commissioning runs (6 x 8 s of simulation per episode): the episodes are compared.
+    generate("generalization", tmp_path / "a", seed=9, num_episodes=2, workers=1, progress=False, calibration=False)
+    generate("generalization", tmp_path / "b", seed=9, num_episodes=2, workers=2, progress=False, calibration=False)
     a, b = Dataset(tmp_path / "a"), Dataset(tmp_path / "b")
     for (_, x), (_, y) in zip(a.episodes(), b.episodes()):
         np.testing.assert_array_equal(x["q_sensor"], y["q_sensor"])

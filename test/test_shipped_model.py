@@ -142,11 +142,11 @@ def offset_episodes(monkeypatch):
     return load_script(REPO / "bench" / "offset_episodes.py")
 
 
-def test_offset_episodes_accounts_for_every_offset_window(model, unseen, evaluated, offset_episodes):
+def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, offset_episodes):
     """bench/offset_episodes.py: one row per F2 episode, its windows and observable recall as evaluate scores them."""
     bench = offset_episodes
-    rows = bench.episode_rows(REPO / "models" / "dcnn.pt", unseen, 128)
-    _, windows, predicted = evaluated
+    _, windows, predicted = evaluated    # what the bench's episode_rows computes: evaluate's windows and labels
+    rows = bench.offset_rows(model, windows, predicted, list(JOINT_NAMES))
     offset = windows.truth == bench.OFFSET
     observable = offset & (windows.label == bench.OFFSET)
     assert rows and sum(r["windows"] for r in rows) == int(offset.sum())
