@@ -30,11 +30,11 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 
 venv: $(STAMP)
 
-# PYTEST_WORKERS=N runs the test files in N processes (pytest-xdist, each file in one of them so that
-# its module fixtures are built once; every test claims its own ROS domain and binds port 0). Off by
-# default: on 2 cores the tests are CPU-bound, and 2 workers took longer (pytest 11 min 44 s against
-# about 10) and starved the tests that need the simulator at 1 kHz.
-PYTEST_WORKERS ?= 0
+# The test files run in PYTEST_WORKERS processes (pytest-xdist, each file in one of them so that its
+# module fixtures are built once; every test claims its own ROS domain and binds port 0): 2 where the
+# machine has 2 cores or more, since a serial run leaves one of 2 cores idle (101 % CPU: the live
+# tests wait on real time). PYTEST_WORKERS=0 runs them in one process.
+PYTEST_WORKERS ?= $(shell [ "$$(nproc)" -ge 2 ] && echo 2 || echo 0)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -ra $(if $(filter-out 0,$(PYTEST_WORKERS)),-n $(PYTEST_WORKERS) --dist loadfile) \
 		$(PYTEST_ARGS)
