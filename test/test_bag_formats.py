@@ -1,5 +1,8 @@
-"""Every rosbag format users have, through open_bag and replay: rosbag2 directories (mcap, sqlite3, split,
-compressed), a single .mcap, a single .db3 and ROS 1 bags; other writers' definitions; bad input."""
+"""Every rosbag format users have, through open_bag and replay.
+
+rosbag2 directories (mcap, sqlite3, split, compressed), a single .mcap, a single .db3 and ROS 1 bags;
+other writers' definitions; bad input.
+"""
 
 from __future__ import annotations
 
@@ -52,7 +55,7 @@ def messages():
 
 
 def _split_sqlite3(path: Path, messages) -> Path:
-    """A rosbag2 sqlite3 directory split into two .db3 files (each written by rosbags) under one metadata.yaml."""
+    """Write a rosbag2 sqlite3 directory split into two .db3 files (each written by rosbags) under one metadata.yaml."""
     half = len(messages) // 2
     parts = [(f"{path.name}_{i}.db3", chunk) for i, chunk in enumerate((messages[:half], messages[half:]))]
     path.mkdir()
@@ -86,7 +89,7 @@ def bags(tmp_path_factory, messages) -> dict[str, Path]:
 
 @pytest.fixture
 def run(capsys, tmp_path, monkeypatch):
-    """replay's main() in this process, in a scratch directory: (exit status, stdout, stderr)."""
+    """Run replay's main() in this process, in a scratch directory: (exit status, stdout, stderr)."""
     monkeypatch.chdir(tmp_path)  # whatever replay writes by default lands there
     return replay_in_process(capsys)
 
@@ -141,7 +144,7 @@ def test_a_ros1_joint_state_becomes_the_ros2_type(bags):
 
 
 def _joint_state_definition(**swap: str) -> str:
-    """JointState's definition as another writer might spell it: comments, blank lines, bounds, deps reordered."""
+    """Build JointState's definition as another writer might spell it: comments, blank lines, bounds, deps reordered."""
     fields = {"header": "std_msgs/Header  header   # when", "name": "string[] name", "position": "float64[] position",
               "velocity": "float64[<=64] velocity", "effort": "float64[] effort"}
     fields.update(swap)
@@ -237,7 +240,7 @@ def test_a_directory_without_metadata_or_storage_files_is_refused(tmp_path, mode
 
 
 def test_a_directory_without_metadata_is_read_from_its_storage_files(bags, tmp_path):
-    """(replay itself takes such a directory for a fleet of bags, one per file)"""
+    """Note: replay itself takes such a directory for a fleet of bags, one per file."""
     directory = shutil.copytree(bags["split mcap directory"], tmp_path / "no_metadata")
     (directory / "metadata.yaml").unlink()
     got, report = read_bag(directory)
@@ -337,7 +340,7 @@ def test_a_ros1_bag_without_index_and_files_that_are_no_bag(bags, tmp_path, mode
 
 # -- corrupt message bytes in a well-framed bag ----------------------------------------------------------------------
 def _corrupt_bag(path: Path, messages) -> Path:
-    """A complete, CRC-correct bag whose /joint_states and /fault_truth carry bytes that are no such message."""
+    """Write a complete, CRC-correct bag whose /joint_states and /fault_truth carry bytes that are no such message."""
     from fault_monitor.bag import BagWriter
 
     garbage = [b"\x00\x01\x00\x00" + bytes(range(7)),                       # ends inside the stamp

@@ -27,7 +27,7 @@ def originals(tmp_path_factory):
 
 @pytest.fixture(autouse=True)
 def quiet():
-    """The readers log every damage they meet: thousands of warnings nobody reads here."""
+    """Silence the readers, which log every damage they meet: thousands of warnings nobody reads here."""
     logging.disable(logging.WARNING)
     yield
     logging.disable(logging.NOTSET)

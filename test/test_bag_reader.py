@@ -1,5 +1,7 @@
-"""BagReader: complete, truncated and damaged bags are read as far as they go, and the report
-says where they break, how much was lost and what was skipped."""
+"""BagReader: complete, truncated and damaged bags are read as far as they go.
+
+The report says where they break, how much was lost and what was skipped.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""BagWriter: files that rosbags (an independent reader) and the mcap package read back exactly,
-with rosbag2's schemas, QoS metadata and metadata record (fault_monitor/bag/rosbag2.py)."""
+"""BagWriter: files that rosbags (an independent reader) and the mcap package read back exactly.
+
+The files carry rosbag2's schemas, QoS metadata and metadata record (fault_monitor/bag/rosbag2.py).
+"""
 
 from __future__ import annotations
 
@@ -52,7 +54,7 @@ def _truth(stamp: int, faulty_joint: int | None):
 
 @pytest.fixture
 def bag_path(tmp_path) -> Path:
-    """A bag with JointStates on two topics, truth messages and raw writes."""
+    """Write a bag with JointStates on two topics, truth messages and raw writes."""
     path = tmp_path / "written.mcap"
     states = _joint_states(300)
     with BagWriter(path, chunk_duration_s=0.1) as bag:
@@ -88,8 +90,10 @@ def test_rosbags_reads_back_identical_field_values(bag_path):
 
 
 def test_mcap_package_reads_it_through_the_indexes_with_crcs(bag_path):
-    """The seeking reader follows the summary's chunk and message indexes; mcap_ros2 decodes from
-    the schema text alone (what Foxglove does)."""
+    """The seeking reader follows the summary's chunk and message indexes.
+
+    mcap_ros2 decodes from the schema text alone (what Foxglove does).
+    """
     states = _joint_states(300)
     with open(bag_path, "rb") as f:
         reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
@@ -287,8 +291,11 @@ def test_replay_offer_follows_the_recorded_offers(bag_path):
 
 @pytest.mark.timeout(30)
 def test_cdr_walker_rejects_hostile_counts_at_once():
-    """A sequence of messages without length fields (Point32: three floats) claiming 2^32 - 1 elements must not
-    make the walker loop 4 billion times: every element takes at least a byte, so the count is checked first."""
+    """The CDR walker rejects hostile counts at once.
+
+    A sequence of messages without length fields (Point32: three floats) claiming 2^32 - 1 elements must not
+    make the walker loop 4 billion times: every element takes at least a byte, so the count is checked first.
+    """
     import struct
 
     from sensor_msgs.msg import PointCloud

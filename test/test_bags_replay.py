@@ -1,5 +1,6 @@
-"""Every shipped bag replayed through the monitor's pipeline with the shipped model: the labels
-match /fault_truth as recorded in bags/expected.json (tools/bag_expectations.py, which
+"""Every shipped bag replayed through the monitor's pipeline with the shipped model.
+
+The labels match /fault_truth as recorded in bags/expected.json (tools/bag_expectations.py, which
 regenerates it from whatever model is shipped).
 
 Tolerances (the replay itself is deterministic; they cover numerical differences between

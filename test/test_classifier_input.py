@@ -1,5 +1,8 @@
-"""The classifier input's context layout, written out joint by joint: every joint's channels rotated so the
-target joint comes first (InputSpec.classifier_input gathers them at once; this says what it must give)."""
+"""The classifier input's context layout, written out joint by joint.
+
+Every joint's channels rotated so the target joint comes first (InputSpec.classifier_input gathers them
+at once; this says what it must give).
+"""
 
 import numpy as np
 import pytest

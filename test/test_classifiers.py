@@ -1,5 +1,8 @@
-"""The comparison's classifiers (fault_monitor/classifiers): the interface, and that every
-method really learns, on a tiny simulated dataset; the DCNN's block shapes for each N1."""
+"""The comparison's classifiers (fault_monitor/classifiers).
+
+The interface, and that every method really learns, on a tiny simulated dataset; the DCNN's block
+shapes for each N1.
+"""
 
 from __future__ import annotations
 
@@ -38,10 +41,11 @@ TWO_EPOCHS = TrainConfig(epochs=2, batch_size=32, patience=2, max_per_class=1000
 
 @pytest.fixture(scope="module")
 def tiny_dataset(tmp_path_factory) -> Dataset:
-    """The paper protocol's 10 conditions on the two gravity-loaded joints (upper arm,
-    forearm), shortened to 2 s: 20 episodes, a few seconds of simulation instead of
-    the minute a full 8 s protocol takes (the split is the paper's random one: the test
-    only checks that learning happens)."""
+    """Simulate the paper protocol's 10 conditions on the two gravity-loaded joints (upper arm, forearm).
+
+    Shortened to 2 s: 20 episodes, a few seconds of simulation instead of the minute a full 8 s
+    protocol takes (the split is the paper's random one: the test only checks that learning happens).
+    """
     root = Path(tmp_path_factory.mktemp("tiny_paper"))
     write_header(root, "paper", 5, JOINT_NAMES, STREAMS, {"num_episodes": 20})
     for spec in paper_episodes(seed=5):
@@ -53,7 +57,7 @@ def tiny_dataset(tmp_path_factory) -> Dataset:
 
 @pytest.fixture(scope="module")
 def tiny_windows(tiny_dataset) -> WindowSet:
-    """The shipped input: the residual front end with the context of every joint, hop 8."""
+    """Build windows with the shipped input: the residual front end with the context of every joint, hop 8."""
     return build_windows(tiny_dataset, WINDOW, 8, InputSpec(), split_seed=0, workers=1)
 
 
@@ -96,8 +100,10 @@ def test_dcnn_learns_from_the_seed_papers_input_too(tiny_dataset):
 
 @pytest.mark.parametrize("window", [256, 512, 1024, 2048])
 def test_dcnn_block_output_shapes_for_each_window(window):
-    """Block 1 (kernel 32, stride 4, pool 2) divides N1 by 8, every later pool by 2:
-    N1 / 256 positions x 128 filters reach the head."""
+    """Block 1 (kernel 32, stride 4, pool 2) divides N1 by 8, every later pool by 2.
+
+    N1 / 256 positions x 128 filters reach the head.
+    """
     shapes = DCNN(window, in_channels=18).block_shapes(batch=2)
     assert shapes == [(2, 8, window // 8), (2, 16, window // 16), (2, 32, window // 32),
                       (2, 64, window // 64), (2, 128, window // 128), (2, 128, window // 256)]

@@ -1,6 +1,8 @@
-"""The comparison library (fault_monitor.comparison) on a tiny simulated dataset: a stage trains,
-caches and reports; a second call trains nothing; the figures, the ceiling and both noise
-routes do what they say."""
+"""The comparison library (fault_monitor.comparison) on a tiny simulated dataset.
+
+A stage trains, caches and reports; a second call trains nothing; the figures, the ceiling and both
+noise routes do what they say.
+"""
 
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from sim_joint.simulator import STREAMS
 
 @pytest.fixture(scope="module")
 def settings(tmp_path_factory) -> Settings:
-    """The paper protocol's 10 conditions on shoulder_joint and foreArm_joint, 2 s each."""
+    """Simulate the paper protocol's 10 conditions on shoulder_joint and foreArm_joint, 2 s each."""
     root = Path(tmp_path_factory.mktemp("comparison"))
     data = root / "paper"
     write_header(data, "paper", 5, JOINT_NAMES, STREAMS, {"num_episodes": 20})

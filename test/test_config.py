@@ -1,5 +1,7 @@
-"""config/*.yaml hold exactly the nodes' declared defaults and load as ROS parameter files;
-docs/parameters.md is the tables' current rendering."""
+"""config/*.yaml hold exactly the nodes' declared defaults and load as ROS parameter files.
+
+docs/parameters.md is the tables' current rendering.
+"""
 
 import subprocess
 

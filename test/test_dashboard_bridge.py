@@ -173,7 +173,7 @@ async def misbehave(url: str, port: int) -> None:
 
 
 async def bridge_status(client: FoxgloveClient, accept, timeout: float = 10.0) -> dict[str, str]:
-    """The bridge's own status on /diagnostics, once `accept(values)` holds."""
+    """Return the bridge's own status on /diagnostics, once `accept(values)` holds."""
     await client.subscribe(["/diagnostics"])
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -130,7 +130,7 @@ def test_websocket_streams_status_changes_and_fused_signal_and_shrugs_off_bad_cl
 
 
 def page_status_on_diagnostics(domain: int, accept, timeout: float = 20.0) -> dict[str, str]:
-    """The dashboard node's own status on /diagnostics, once `accept(values)` holds."""
+    """Return the dashboard node's own status on /diagnostics, once `accept(values)` holds."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context

@@ -102,7 +102,7 @@ def test_topic_type_comes_from_the_graph_then_from_the_project():
 
 
 def batches(*parts: list[tuple[bytes, int]]):
-    """A take_all that returns these batches in turn, then nothing."""
+    """Return a take_all that returns these batches in turn, then nothing."""
     queue = list(parts)
     return lambda: queue.pop(0) if queue else []
 

@@ -38,7 +38,7 @@ def test_demo_runs_both_processes_and_prints_the_summary(tmp_path, ros_env):
 
 
 def log_stamp(path, text: str) -> float:
-    """The ROS log stamp ([INFO] [<seconds>] ...) of the first line of `path` that holds `text`."""
+    """Return the ROS log stamp ([INFO] [<seconds>] ...) of the first line of `path` that holds `text`."""
     line = next(line for line in path.read_text().splitlines() if text in line)
     return float(line.split("] [", 1)[1].split("]", 1)[0])
 

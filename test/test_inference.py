@@ -1,6 +1,7 @@
-"""Inference backends (fault_monitor/inference): ONNX Runtime's and the lean torch form's logits equal
-the module's; the fallbacks when the runtime is missing, a cached graph is damaged or foreign, or the
-cache directory cannot be written.
+"""Inference backends (fault_monitor/inference): ONNX Runtime's and the lean torch form's logits equal the module's.
+
+The fallbacks when the runtime is missing, a cached graph is damaged or foreign, or the cache directory
+cannot be written.
 
 Tolerance (LOGIT_TOLERANCE): max |logit - torch's| <= 1e-4, relative to the largest |logit| when that
 exceeds 1; the class (argmax) is identical wherever torch's top two logits are further apart than
@@ -31,8 +32,10 @@ LOGGER = "fault_monitor.inference"
 
 
 def trained_like_dcnn(window: int = WINDOW, channels: int = 6, outputs: int = 10, seed: int = 0) -> DCNN:
-    """A DCNN with seeded weights, normalisation and BatchNorm statistics far from the defaults, so
-    logits spread over several units as a trained model's do (an untrained one's are ~0.1 and tie)."""
+    """Build a DCNN with seeded weights, normalisation and BatchNorm statistics far from the defaults.
+
+    So logits spread over several units as a trained model's do (an untrained one's are ~0.1 and tie).
+    """
     torch.manual_seed(seed)
     module = DCNN(window, channels, outputs)
     module.set_normalisation(torch.randn(channels) * 0.01, torch.rand(channels) * 0.05 + 0.002)
@@ -55,8 +58,11 @@ def random_input(module: DCNN, batch: int, seed: int) -> np.ndarray:
 
 
 def structured_input(module: DCNN, batch: int, seed: int) -> np.ndarray:
-    """Signals shaped like the monitor's: a slow sinusoid plus noise at the model's own scale, with a
-    step (an offset fault), a frozen stretch (a malfunction) and an excursion of three decades."""
+    """Signals shaped like the monitor's.
+
+    A slow sinusoid plus noise at the model's own scale, with a step (an offset fault), a frozen stretch
+    (a malfunction) and an excursion of three decades.
+    """
     rng = np.random.default_rng(seed)
     n, c = module.window, module.in_channels
     time_axis = np.arange(n) / 1000.0

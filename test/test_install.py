@@ -16,7 +16,7 @@ from install_space import PACKAGES, import_everything, wheel_install
 
 
 def setup_arguments(monkeypatch) -> dict:
-    """The keyword arguments setup.py passes to setuptools.setup (run from the checkout, as a build does)."""
+    """Return the keyword arguments setup.py passes to setuptools.setup (run from the checkout, as a build does)."""
     import setuptools
 
     captured: dict = {}

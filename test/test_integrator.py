@@ -1,5 +1,7 @@
-"""The 1 ms RK4 plant step against the 0.1 ms Euler reference: closed-loop state error, and the
-per-class statistics of generate_dataset's residual-like signals."""
+"""The 1 ms RK4 plant step against the 0.1 ms Euler reference.
+
+Closed-loop state error, and the per-class statistics of generate_dataset's residual-like signals.
+"""
 
 import numpy as np
 import pytest

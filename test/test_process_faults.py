@@ -107,7 +107,10 @@ def start_sim(processes, env):
 
 
 def wait_for_labels(watch: Watch, after: float, procs, timeout: float = STARTUP_S) -> Label:
-    """The first message after `after` with a debounced label on every joint (generous: start-up on a busy machine)."""
+    """Wait for the first message after `after` with a debounced label on every joint.
+
+    (Generous: start-up on a busy machine.)
+    """
     def found():
         return next((m for m in watch.after(after) if m.labelled), None)
 

@@ -1,5 +1,8 @@
-"""Data protocols: the paper protocol's counts, the generalization protocol's episode split and its
-model-mismatch option, and generate_dataset's command line."""
+"""Data protocols.
+
+The paper protocol's counts, the generalization protocol's episode split and its model-mismatch option,
+and generate_dataset's command line.
+"""
 
 import json
 from dataclasses import replace

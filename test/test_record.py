@@ -44,9 +44,12 @@ def _truth() -> DiagnosticArray:
 
 @pytest.fixture
 def publisher_node(rclpy_context):
-    """The test's publishing node, destroyed even when the test fails: a failed test's traceback
-    keeps its frame (and a node created there) alive, and a transient-local publisher left
-    behind is seen by the next test that reuses the ROS domain (its /fault_truth recorded twice)."""
+    """Yield the test's publishing node, destroyed even when the test fails.
+
+    A failed test's traceback keeps its frame (and a node created there) alive, and a transient-local
+    publisher left behind is seen by the next test that reuses the ROS domain (its /fault_truth recorded
+    twice).
+    """
     node = Node("test_publisher", context=rclpy_context)
     yield node
     node.destroy_node()
@@ -144,8 +147,10 @@ def test_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(publisher_no
 
 
 def test_a_latched_topic_gets_one_sample_per_publisher(rclpy_context, publisher_node, processes, ros_env, tmp_path):
-    """Two transient-local publishers of /fault_truth (a node left over from another run, say):
-    the recorder subscribes once and records each publisher's latched sample exactly once."""
+    """Two transient-local publishers of /fault_truth (a node left over from another run, say).
+
+    The recorder subscribes once and records each publisher's latched sample exactly once.
+    """
     other = Node("leftover_publisher", context=rclpy_context)
     try:
         other.create_publisher(DiagnosticArray, "/fault_truth", TRUTH_QOS).publish(_truth())
@@ -166,8 +171,10 @@ def test_a_latched_topic_gets_one_sample_per_publisher(rclpy_context, publisher_
 
 
 def test_a_signal_after_the_stop_does_not_kill_the_recorder(publisher_node, processes, ros_env, tmp_path):
-    """SIGINT, then SIGINTs for as long as the process lives: still exit status 0 (not -2, not
-    a KeyboardInterrupt), because a stopped node keeps the stop signals ignored until exit."""
+    """SIGINT, then SIGINTs for as long as the process lives: still exit status 0 (not -2, not a KeyboardInterrupt).
+
+    This holds because a stopped node keeps the stop signals ignored until exit.
+    """
     out = tmp_path / "late.mcap"
     proc = _record_and_publish(publisher_node, processes, ros_env, out)
     proc.send_signal(signal.SIGINT)
@@ -212,9 +219,12 @@ def test_existing_output_is_not_replaced(tmp_path, ros_env):
 
 
 def test_a_stop_right_after_a_burst_writes_what_had_been_sent(publisher_node, processes, ros_env, tmp_path):
-    """SIGINT the moment the last of a burst is published: the recorder drains what DDS holds for it
-    before closing the bag. Without the drain it stopped on the next executor slice and the messages
-    still queued for its callbacks were lost, with "wrote N messages" reporting fewer than were sent."""
+    """SIGINT the moment the last of a burst is published.
+
+    The recorder drains what DDS holds for it before closing the bag. Without the drain it stopped on the
+    next executor slice and the messages still queued for its callbacks were lost, with "wrote N messages"
+    reporting fewer than were sent.
+    """
     out = tmp_path / "burst.mcap"
     burst = 500   # within the recorder's history depth (1000): none may be dropped for lack of room
     proc = processes.start([executable("record"), "-o", str(out), "/joint_states", "--chunk-seconds", "0.2"],

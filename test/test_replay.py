@@ -40,7 +40,7 @@ class Result:
 
 @pytest.fixture
 def run(capsys):
-    """replay's main() in this process (the subprocess start-up is tested once, below)."""
+    """Run replay's main() in this process (the subprocess start-up is tested once, below)."""
     replay = replay_in_process(capsys)
     return lambda args: Result(*replay(*args))
 
@@ -143,7 +143,7 @@ CLASS_WISE_POINT = {"class_prior": [0.02] * 9 + [0.82], "alpha": 0.75, "class_al
 
 
 def weighted_copy(model_path, tmp_path):
-    """A copy of the test model with a class-wise operating point: "0.75 (F2 0.25)"."""
+    """Write a copy of the test model with a class-wise operating point: "0.75 (F2 0.25)"."""
     weighted = tmp_path / "weighted.pt"
     weighted.write_bytes(model_path.read_bytes())
     meta = json.loads(model_path.with_suffix(".json").read_text()) | {"operating_point": CLASS_WISE_POINT}

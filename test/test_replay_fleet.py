@@ -1,5 +1,7 @@
-"""Fleet replay: several bags as Ray tasks (or local processes), one report each and a fleet summary;
-a bag that fails fails alone; Ray missing or a cluster unreachable falls back to local processes."""
+"""Fleet replay: several bags as Ray tasks (or local processes), one report each and a fleet summary.
+
+A bag that fails fails alone; Ray missing or a cluster unreachable falls back to local processes.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""Replay of bags with gaps, damaged chunks and stamp jumps scores every hop it can, with bounded work;
-and its verdicts are the live monitor's, hop for hop."""
+"""Replay of bags with gaps, damaged chunks and stamp jumps scores every hop it can, with bounded work.
+
+Its verdicts are also the live monitor's, hop for hop.
+"""
 
 from __future__ import annotations
 

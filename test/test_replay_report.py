@@ -1,5 +1,7 @@
-"""The replay report says what the monitor said (with or without truth) and what each stream is;
-outputs go where they are asked to, never into the bag's directory by default."""
+"""The replay report says what the monitor said (with or without truth) and what each stream is.
+
+Outputs go where they are asked to, never into the bag's directory by default.
+"""
 
 from __future__ import annotations
 

@@ -76,8 +76,10 @@ def test_healthy_arm_leaves_the_model_residual_at_noise_level(robot):
 
 @pytest.mark.parametrize("code, span", [("F4", STEADY), ("F6", STEADY), ("F7", slice(ONSET + 100, ONSET + 400))])
 def test_actuator_faults_leave_the_model_residual_alone(robot, code, span):
-    """r_m uses the measured torque: whatever the actuator does, the dynamics hold (until a limp
-    joint falls into its mechanical stop: that contact torque is a real external torque)."""
+    """r_m uses the measured torque: whatever the actuator does, the dynamics hold.
+
+    (Until a limp joint falls into its mechanical stop: that contact torque is a real external torque.)
+    """
     _, healthy = run(robot)
     _, faulty = run(robot, code, 2)
     assert np.abs(faulty.r_m[span].mean(axis=0) - healthy.r_m[span].mean(axis=0)).max() < 0.02

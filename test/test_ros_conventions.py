@@ -37,8 +37,11 @@ VOLATILE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class RosTools:
-    """A node of its own, spun in a thread, calling other nodes' parameter services and reading the
-    graph as the ros2 command-line tools do; nodes given to it are spun by the same executor."""
+    """A node of its own, spun in a thread.
+
+    It calls other nodes' parameter services and reads the graph as the ros2 command-line tools do;
+    nodes given to it are spun by the same executor.
+    """
 
     def __init__(self, context, *nodes: Node) -> None:
         self.node = Node("ros2cli_like", context=context)

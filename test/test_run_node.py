@@ -87,8 +87,10 @@ def test_a_node_whose_callbacks_all_fail_stops_with_status_1(tmp_path, ros_env):
 
 
 def test_a_drain_ends_on_a_slice_without_callbacks_not_on_a_slow_one():
-    """A drain once ended when one spin_once took its whole timeout, which a slow callback or a stalled
-    process also does: it now ends only when a slice ran no callback (the guard counts them), or at its cap."""
+    """A drain now ends only when a slice ran no callback (the guard counts them), or at its cap.
+
+    It once ended when one spin_once took its whole timeout, which a slow callback or a stalled process also does.
+    """
     import logging
 
     from fault_monitor.ros.callback_guard import CallbackGuard

@@ -1,5 +1,7 @@
-"""The shipped model (models/dcnn.pt): size, metadata, accuracy on data it never saw, and the
-monitor with it next to a running sim_joint."""
+"""The shipped model (models/dcnn.pt).
+
+Size, metadata, accuracy on data it never saw, and the monitor with it next to a running sim_joint.
+"""
 
 from __future__ import annotations
 
@@ -60,7 +62,7 @@ def unseen(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def evaluated(model, unseen):
-    """evaluate's (summary, windows, predicted) on the unseen episodes: computed once for the tests below."""
+    """Return evaluate's (summary, windows, predicted) on the unseen episodes: computed once for the tests below."""
     return evaluate(model, unseen, split="all", hop=128)
 
 
@@ -76,8 +78,11 @@ def test_accuracy_on_a_generalization_dataset_never_used_in_training(evaluated):
 
 
 def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
-    """Two processes over DDS: healthy -> F10 on every joint; a fault on one joint -> its
-    label within the delay bound while the others stay F10; STALE when the stream stops."""
+    """Two processes over DDS.
+
+    Healthy -> F10 on every joint; a fault on one joint -> its label within the delay bound while the
+    others stay F10; STALE when the stream stops.
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context

@@ -20,8 +20,10 @@ def test_default_integrator_is_one_rk4_step_per_sample_and_the_reference_is_kept
 
 
 def test_streams_obey_the_fault_equations_the_fault_tests_check():
-    """q_sensor and tau_meas are FaultState.sensor_output / actuator_output of the streams
-    (noise off, so the equations alone are left)."""
+    """q_sensor and tau_meas are FaultState.sensor_output / actuator_output of the streams.
+
+    (Noise off, so the equations alone are left.)
+    """
     onset = 0.2
     sensor, actuator = nominal_fault("F5", 100.0), nominal_fault("F9", 30.0)
     cfg = SimConfig(noise=NoiseConfig(scale=0.0), seed=0)
@@ -120,9 +122,12 @@ def test_trajectory_beyond_the_velocity_limit_is_refused():
 
 
 def test_a_sensor_offset_without_gravity_load_is_hidden_by_the_loop():
-    """Documented limit (README "What we learned"): on shoulder_joint (vertical axis) the
-    controller tracks the offset sensor perfectly, so after the transient dSensor and the
-    torque look exactly like a healthy joint's; on upperArm_joint gravity betrays it."""
+    """Documented limit (README "What we learned").
+
+    On shoulder_joint (vertical axis) the controller tracks the offset sensor perfectly, so after the
+    transient dSensor and the torque look exactly like a healthy joint's; on upperArm_joint gravity
+    betrays it.
+    """
     def run(joint, fault):
         schedule = [] if fault is None else [ScheduledFault(0.5, joint, fault)]
         return ArmSimulator(SimConfig(seed=7), schedule=schedule).run(3000)

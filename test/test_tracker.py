@@ -123,7 +123,8 @@ def test_a_frozen_encoder_that_recovers_is_neither_claimed_nor_latched_as_an_off
 def feed_arm(tracker, codes_per_joint, start, jumps=None):
     """One hop per row of codes, every joint classified at once (classify_hop); returns the last hop's decisions.
 
-    `jumps`: per joint the position jump of the first row's hop (default none)."""
+    `jumps`: per joint the position jump of the first row's hop (default none).
+    """
     decisions = []
     for i, codes in enumerate(codes_per_joint):
         stamp = (start + i) * 50 * MS
@@ -196,8 +197,11 @@ def test_a_persisting_claim_with_its_own_step_is_labelled_after_the_hold():
 
 
 def test_a_neighbours_claim_that_outlasts_the_hold_stays_held_while_the_sensor_fault_is_labelled():
-    """bench_monitor at alpha 0.25: wrist1 F1 labelled; foreArm's windows said F2 for 1.5 s at 0.8-0.96
-    and it was labelled 3.4 s after the onset (likewise wrist1 beside a wrist2 F9, beside a foreArm F2)."""
+    """bench_monitor at alpha 0.25: wrist1 F1 labelled.
+
+    foreArm's windows said F2 for 1.5 s at 0.8-0.96 and it was labelled 3.4 s after the onset (likewise
+    wrist1 beside a wrist2 F9, beside a foreArm F2).
+    """
     t = Tracker(2, debounce=3, confidence_threshold=0.6)
     feed_arm(t, [("F10", "F10")] * 3, start=0)
     feed_arm(t, [("F1", "F10")] * 3, start=3, jumps=[JUMP, 0.0])  # joint 0's onset step and label
@@ -206,8 +210,10 @@ def test_a_neighbours_claim_that_outlasts_the_hold_stays_held_while_the_sensor_f
 
 
 def test_a_claim_begun_before_the_faulty_joints_evidence_stays_held_by_its_step_while_it_is_labelled():
-    """bench_monitor at alpha 0.25: wrist1's F2 windows began 50 ms before foreArm's, whose reading stepped;
-    wrist1 was labelled 1.6 s after the onset, when the jump hold had run out."""
+    """bench_monitor at alpha 0.25: wrist1's F2 windows began 50 ms before foreArm's, whose reading stepped.
+
+    wrist1 was labelled 1.6 s after the onset, when the jump hold had run out.
+    """
     t = Tracker(2, debounce=3, confidence_threshold=0.6)
     feed_arm(t, [("F10", "F10")] * 3, start=0)
     feed_arm(t, [("F10", "F2")], start=3, jumps=[JUMP, 0.0])      # joint 0 steps, joint 1's windows begin
@@ -269,8 +275,11 @@ def test_a_neighbour_label_that_lapsed_before_the_claim_began_holds_nothing():
 
 
 def test_a_claim_begun_with_the_faulty_joints_own_but_without_its_jump_is_held():
-    """bench_monitor: wrist1 gain 0.806, its reading stepped by -6.8 deg at the onset; upperArm's windows
-    said F1 at the same hop as wrist1's (no timing tells them apart) and upperArm was labelled for 650 ms."""
+    """bench_monitor: wrist1 gain 0.806, its reading stepped by -6.8 deg at the onset.
+
+    upperArm's windows said F1 at the same hop as wrist1's (no timing tells them apart) and upperArm was
+    labelled for 650 ms.
+    """
     t = Tracker(2, debounce=3, confidence_threshold=0.6)
     feed_arm(t, [("F10", "F10")] * 3, start=0)
     d = feed_arm(t, [("F10", "F10")], start=3, jumps=[-math.radians(6.8), 0.0])   # joint 0's onset step
@@ -287,8 +296,11 @@ def test_a_claim_begun_with_the_faulty_joints_own_but_without_its_jump_is_held()
 
 
 def test_a_claim_after_the_faulty_joints_label_lapsed_is_held_by_its_jump():
-    """bench_monitor: foreArm offset 2.8 deg (its step at the onset), labelled, lapsed; upperArm's windows
-    said F2 2.9 s after the onset for 550 ms: the label-based hold had nothing left to hold it with."""
+    """bench_monitor: foreArm offset 2.8 deg (its step at the onset), labelled, lapsed.
+
+    upperArm's windows said F2 2.9 s after the onset for 550 ms: the label-based hold had nothing left to
+    hold it with.
+    """
     t = Tracker(2, debounce=3, confidence_threshold=0.6)
     feed_arm(t, [("F10", "F10")] * 3, start=0)
     feed_arm(t, [("F2", "F10")] * 20, start=3, jumps=[math.radians(2.8), 0.0])
@@ -307,8 +319,11 @@ def test_a_joint_whose_own_reading_jumped_is_not_held_by_anothers_jump():
 
 
 def test_the_joints_order_in_a_hop_does_not_decide_the_jump_hold():
-    """With debounce 1 a claim is decided in the hop it begins: joint 1's jump of that hop was once
-    noted only after joint 0's claim had been decided (the hold then depended on which joint stepped)."""
+    """With debounce 1 a claim is decided in the hop it begins.
+
+    Joint 1's jump of that hop was once noted only after joint 0's claim had been decided (the hold then
+    depended on which joint stepped).
+    """
     for stepping in (0, 1):
         t = Tracker(2, debounce=1, confidence_threshold=0.6)
         feed_arm(t, [("F10", "F10")] * 3, start=0)
