@@ -9,8 +9,10 @@ For every episode of the dataset whose truth is a sensor offset, scored exactly 
 --alphas), one row per model and operating point: the faulted joint, the offset |f_b|, the
 episode's fault windows and how many of them are observable (observability.py finds no twin),
 the median over those windows of the window-mean |offset z| (the estimator's offset over its
-standard error, the DCNN's own input channel) and of |f_b| / offset_std (what it would be
-without noise), the recall on the observable windows and what all its fault windows were called.
+standard error, the DCNN's own input channel), of the same fit's |gain z| (what of a pure
+offset the fit credits to a gain) and of |f_b| / offset_std (what it would be without noise),
+the recall on the observable windows, what all its fault windows were called, and both z
+medians over the observable windows the network missed.
 An offset is a classifier's miss, not the physics', where its trace stands far above what a
 healthy joint shows (results/offset_evidence.md: a 99th percentile of 5.3 in healthy episodes)
 and the windows are still called healthy. Writes results/offset_episodes.csv/.json.
@@ -57,22 +59,29 @@ def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, n
         pick = offsets[windows.episode[offsets] == episode]
         signals = windows.joint_signals(pick)
         z = np.abs(signals[:, SIGNAL["offset_z"]].mean(axis=-1))
+        gain_z = np.abs(signals[:, SIGNAL["gain_z"]].mean(axis=-1))   # the same joint fit's gain estimate
         std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
         size = windows.sizes[pick, 0]
         observable = windows.label[pick] == OFFSET          # the training target is the truth: no twin
         said = predicted[pick]
         calls = np.bincount(said, minlength=len(CODES))
+        missed = observable & (said != OFFSET)
         rows.append({
             "model": model.model_id, "operating point": describe_operating_point(model.meta.get("operating_point")),
             "episode": int(episode), "joint": names[int(windows.joint[pick[0]])],
             "offset deg": round(float(np.degrees(size[0])), 2), "windows": int(pick.size),
             "observable": int(observable.sum()),
             "median abs(offset z)": round(float(np.median(z[observable])), 1) if observable.any() else "",
+            "median abs(gain z)": round(float(np.median(gain_z[observable])), 1) if observable.any() else "",
             "median size/std": round(float(np.median(size[observable] / std[observable])), 1)
             if observable.any() else "",
             "observable recall %": round(100.0 * float((said[observable] == OFFSET).mean()), 1)
             if observable.any() else "",
-            "called": " ".join(f"{CODES[c]}:{n}" for c, n in enumerate(calls) if n)})
+            "called": " ".join(f"{CODES[c]}:{n}" for c, n in enumerate(calls) if n),
+            # what the estimator showed where the network missed: a gain credited beside the offset,
+            # or a plain offset trace called something else
+            "missed: median abs(offset z) / abs(gain z)":
+                f"{np.median(z[missed]):.1f} / {np.median(gain_z[missed]):.1f}" if missed.any() else ""})
     return rows
 
 
