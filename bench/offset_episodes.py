@@ -1,10 +1,12 @@
-"""Sensor offsets (F2) episode by episode: how large the estimator's trace is, and what the DCNN says.
+"""Offsets episode by episode (F2; F6 and F8 with --classes): the estimator's trace, and what the DCNN says.
 
     .venv/bin/python bench/offset_episodes.py --data data/unseen                       # the shipped model
     .venv/bin/python bench/offset_episodes.py --data data/unseen --models models/dcnn.pt other.pt
     .venv/bin/python bench/offset_episodes.py --data data/unseen --alphas 0 0.75       # two operating points
+    .venv/bin/python bench/offset_episodes.py --data data/unseen --classes F2 F6 F8    # every offset class
 
-For every episode of the dataset whose truth is a sensor offset, scored exactly as `evaluate
+For every episode of the dataset whose truth is a sensor offset (or, with --classes, an actuator
+or mixed offset: F6 and F8, whose sensor-side evidence is the same estimator's), scored exactly as `evaluate
 --split all --hop 64` scores it (fault_monitor.evaluate, the model's operating point or each of
 --alphas), one row per model and operating point: the faulted joint, the offset |f_b|, the
 episode's fault windows and how many of them are observable (observability.py finds no twin),
@@ -37,10 +39,12 @@ from fault_monitor.observability import SIGNAL
 from fault_monitor.windows import WindowSet
 
 OFFSET = CODES.index("F2")
+OFFSET_CLASSES = ("F2", "F6", "F8")   # sensor, actuator and mixed offset: --classes
 
 
-def episode_rows(model_path: Path, data: Path, hop: int, alphas: Sequence[float | None] = (None,)) -> list[dict]:
-    """One row per F2 episode of `data` and operating point (None: the model's own), by the model at `model_path`."""
+def episode_rows(model_path: Path, data: Path, hop: int, alphas: Sequence[float | None] = (None,),
+                 classes: Sequence[str] = ("F2",)) -> list[dict]:
+    """One row per episode of each of `classes` in `data` and operating point (None: the model's own)."""
     model = load_model(model_path)
     _, windows, _ = evaluate(model, data, hop=hop)    # the windows once; each operating point re-predicts them
     names = list(Dataset(data).header.get("joint_names", [])) or [str(j) for j in range(6)]
@@ -48,13 +52,17 @@ def episode_rows(model_path: Path, data: Path, hop: int, alphas: Sequence[float 
     for alpha in alphas:
         if alpha is not None:
             model.set_alpha(alpha)
-        rows += offset_rows(model, windows, predict(model, windows), names)
+        predicted = predict(model, windows)
+        rows += [row for code in classes for row in offset_rows(model, windows, predicted, names, code)]
     return rows
 
 
-def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, names: list[str]) -> list[dict]:
+def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, names: list[str],
+                code: str = "F2") -> list[dict]:
+    """One row per episode whose truth is `code`: its windows, the estimator's evidence and what they were called."""
+    target = CODES.index(code)
     rows = []
-    offsets = np.flatnonzero(windows.truth == OFFSET)
+    offsets = np.flatnonzero(windows.truth == target)
     for episode in sorted(set(windows.episode[offsets].tolist())):
         pick = offsets[windows.episode[offsets] == episode]
         signals = windows.joint_signals(pick)
@@ -62,12 +70,13 @@ def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, n
         gain_z = np.abs(signals[:, SIGNAL["gain_z"]].mean(axis=-1))   # the same joint fit's gain estimate
         std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
         size = windows.sizes[pick, 0]
-        observable = windows.label[pick] == OFFSET          # the training target is the truth: no twin
+        observable = windows.label[pick] == target          # the training target is the truth: no twin
         said = predicted[pick]
         calls = np.bincount(said, minlength=len(CODES))
-        missed = observable & (said != OFFSET)
+        missed = observable & (said != target)
         rows.append({
             "model": model.model_id, "operating point": describe_operating_point(model.meta.get("operating_point")),
+            "class": code,
             "episode": int(episode), "joint": names[int(windows.joint[pick[0]])],
             "offset deg": round(float(np.degrees(size[0])), 2), "windows": int(pick.size),
             "observable": int(observable.sum()),
@@ -75,7 +84,7 @@ def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, n
             "median abs(gain z)": round(float(np.median(gain_z[observable])), 1) if observable.any() else "",
             "median size/std": round(float(np.median(size[observable] / std[observable])), 1)
             if observable.any() else "",
-            "observable recall %": round(100.0 * float((said[observable] == OFFSET).mean()), 1)
+            "observable recall %": round(100.0 * float((said[observable] == target).mean()), 1)
             if observable.any() else "",
             "called": " ".join(f"{CODES[c]}:{n}" for c, n in enumerate(calls) if n),
             # what the estimator showed where the network missed: a gain credited beside the offset,
@@ -93,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--alphas", type=float, nargs="+", default=[None],
                         help="operating points to score at (default: each model's own)")
     parser.add_argument("--hop", type=int, default=64)
+    parser.add_argument("--classes", nargs="+", choices=OFFSET_CLASSES, default=["F2"],
+                        help="the offset classes whose episodes get a row (default F2)")
     args = parser.parse_args(argv)
     if args.hop < 1:
         parser.error("--hop must be >= 1")
@@ -105,11 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for path in args.models:
         try:
-            rows += episode_rows(path, args.data, args.hop, args.alphas)
+            rows += episode_rows(path, args.data, args.hop, args.alphas, args.classes)
         except ModelLoadError as exc:
             parser.error(f"--models: {exc}")
     if not rows:
-        parser.error(f"--data {args.data}: no sensor-offset (F2) episode in it")
+        parser.error(f"--data {args.data}: no episode of {' '.join(args.classes)} in it")
     print_table(rows)
     write_results("offset_episodes", rows, {"data": str(args.data), "hop": args.hop,
                                             "seconds": round(time.perf_counter() - started)})

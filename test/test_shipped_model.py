@@ -13,7 +13,7 @@ import pytest
 from conftest import REPO, STARTUP_S, executable, load_script, wait_for
 
 from fault_monitor.evaluate import evaluate
-from fault_monitor.labels import HEALTHY
+from fault_monitor.labels import CODES, HEALTHY
 from fault_monitor.model_io import describe_operating_point, load_model
 from sim_joint.generate_dataset import generate
 from sim_joint.robot import JOINT_NAMES
@@ -151,15 +151,17 @@ def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, offs
     """bench/offset_episodes.py: one row per F2 episode, its windows and observable recall as evaluate scores them."""
     bench = offset_episodes
     _, windows, predicted = evaluated    # what the bench's episode_rows computes: evaluate's windows and labels
-    rows = bench.offset_rows(model, windows, predicted, list(JOINT_NAMES))
-    offset = windows.truth == bench.OFFSET
-    observable = offset & (windows.label == bench.OFFSET)
-    assert rows and sum(r["windows"] for r in rows) == int(offset.sum())
-    assert sum(r["observable"] for r in rows) == int(observable.sum())
-    right = sum(round(r["observable recall %"] * r["observable"] / 100) for r in rows if r["observable"])
-    assert right == int((predicted[observable] == bench.OFFSET).sum())
-    assert all(r["model"] == model.model_id and r["joint"] in JOINT_NAMES for r in rows)
-    assert {r["operating point"] for r in rows} == {describe_operating_point(model.meta["operating_point"])}
+    for code in bench.OFFSET_CLASSES:
+        target = CODES.index(code)
+        rows = bench.offset_rows(model, windows, predicted, list(JOINT_NAMES), code)
+        offset = windows.truth == target
+        observable = offset & (windows.label == target)
+        assert rows and sum(r["windows"] for r in rows) == int(offset.sum()), code
+        assert sum(r["observable"] for r in rows) == int(observable.sum()), code
+        right = sum(round(r["observable recall %"] * r["observable"] / 100) for r in rows if r["observable"])
+        assert right == int((predicted[observable] == target).sum()), code
+        assert all(r["model"] == model.model_id and r["joint"] in JOINT_NAMES and r["class"] == code for r in rows)
+        assert {r["operating point"] for r in rows} == {describe_operating_point(model.meta["operating_point"])}
 
 
 @pytest.mark.parametrize("args, expected", [
