@@ -20,7 +20,6 @@ import pickle
 import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 import numpy as np
