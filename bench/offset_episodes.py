@@ -34,6 +34,7 @@ from common import REPO, print_table, write_results
 from fault_monitor.dataset import Dataset
 from fault_monitor.evaluate import evaluate, predict
 from fault_monitor.labels import CODES, alpha_refusal
+from fault_monitor.metrics import observable_windows
 from fault_monitor.model_io import LoadedModel, ModelLoadError, default_model_path, describe_operating_point, load_model
 from fault_monitor.observability import SIGNAL
 from fault_monitor.windows import WindowSet
@@ -70,7 +71,7 @@ def offset_rows(model: LoadedModel, windows: WindowSet, predicted: np.ndarray, n
         gain_z = np.abs(signals[:, SIGNAL["gain_z"]].mean(axis=-1))   # the same joint fit's gain estimate
         std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
         size = windows.sizes[pick, 0]
-        observable = windows.label[pick] == target          # the training target is the truth: no twin
+        observable = observable_windows(windows.truth[pick], windows.hidden[pick])   # as evaluate counts them
         said = predicted[pick]
         calls = np.bincount(said, minlength=len(CODES))
         missed = observable & (said != target)

@@ -108,6 +108,14 @@ def plot_curves(epochs: list[dict], path: str | Path, title: str) -> None:
     plt.close(fig)
 
 
+def observable_windows(truth: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """(N,) bool: the windows whose truth is healthy or has no indistinguishable twin (observability.py)."""
+    from fault_monitor.observability import set_masks
+
+    truth = np.asarray(truth)
+    return (truth == NUM_CLASSES - 1) | (set_masks(truth, hidden).sum(axis=1) == 1)
+
+
 def observability_summary(truth: np.ndarray, predicted: np.ndarray, hidden: np.ndarray) -> dict:
     """Scores that know what the physics can see (observability.py), next to the plain ones.
 
@@ -119,8 +127,7 @@ def observability_summary(truth: np.ndarray, predicted: np.ndarray, hidden: np.n
 
     truth = np.asarray(truth)
     predicted = np.asarray(predicted)
-    truth_sets = set_masks(truth, hidden)
-    observable = (truth == NUM_CLASSES - 1) | (truth_sets.sum(axis=1) == 1)
+    observable = observable_windows(truth, hidden)
     predicted_sets = set_masks(predicted, hidden)
     fault = truth != NUM_CLASSES - 1
     covered = predicted_sets[np.arange(truth.size), truth]

@@ -14,6 +14,7 @@ from conftest import REPO, STARTUP_S, executable, load_script, wait_for
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import CODES, HEALTHY
+from fault_monitor.metrics import observable_windows
 from fault_monitor.model_io import describe_operating_point, load_model
 from sim_joint.generate_dataset import generate
 from sim_joint.robot import JOINT_NAMES
@@ -155,7 +156,7 @@ def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, offs
         target = CODES.index(code)
         rows = bench.offset_rows(model, windows, predicted, list(JOINT_NAMES), code)
         offset = windows.truth == target
-        observable = offset & (windows.label == target)
+        observable = offset & observable_windows(windows.truth, windows.hidden)
         assert rows and sum(r["windows"] for r in rows) == int(offset.sum()), code
         assert sum(r["observable"] for r in rows) == int(observable.sum()), code
         right = sum(round(r["observable recall %"] * r["observable"] / 100) for r in rows if r["observable"])
