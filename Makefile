@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate validation ensemble bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation ensemble torque-lead bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -103,6 +103,31 @@ ensemble: $(STAMP) $(UNSEEN) $(VALIDATION) $(ENSEMBLE_MEMBERS)
 	$(BIN)/evaluate --model data/exp/ens3.pt --data data/validation --split all --hop 64 \
 		--out results/ensemble_lead/ens3_validation
 	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/ens3.pt --tag ensemble3
+
+# The torque-pairing lead (README, "Timing: which torque drove which motion"): the shipped recipe on the
+# same 800 episodes identified and paired with torque_lead 1, scored on the same unseen and validation
+# episodes (their calibrations identified the same way) at the shipped class-wise powers, and online.
+# About 80 min on 2 cores (the 1 000 episodes' commissioning runs are most of it).
+LEAD1 := data/lead1
+$(LEAD1)/generalization/dataset.json: | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --mismatch 0.1 --torque-lead 1 \
+		--out $(LEAD1)/generalization
+$(LEAD1)/unseen/dataset.json: | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261215 --torque-lead 1 --out $(LEAD1)/unseen
+$(LEAD1)/validation/dataset.json: | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261223 --torque-lead 1 \
+		--out $(LEAD1)/validation
+data/exp/lead1c.pt: | $(STAMP) $(LEAD1)/generalization/dataset.json
+	$(BIN)/train --data $(LEAD1)/generalization --out $@ $(MODEL_ARGS)
+torque-lead: $(STAMP) data/exp/lead1c.pt $(LEAD1)/unseen/dataset.json $(LEAD1)/validation/dataset.json
+	cp data/exp/lead1c.pt data/exp/lead1c_cw.pt && cp data/exp/lead1c.json data/exp/lead1c_cw.json
+	$(BIN)/python tools/set_operating_point.py --model data/exp/lead1c_cw.pt \
+		--class-alpha F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.75 F9=0.25 F10=0.75
+	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/unseen --split all --hop 64 \
+		--out results/torque_lead/lead1_classwise_unseen
+	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/validation --split all --hop 64 \
+		--out results/torque_lead/lead1_classwise_validation
+	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/lead1c_cw.pt --tag torque_lead1
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)

@@ -50,7 +50,8 @@ KEYS = ("q_sensor", "v_sensor", "tau_meas", "q_ref", "qd_ref", "tau_cmd")
 
 def window_scores(model, level: float, episodes: int, seed: int, root: Path) -> dict:
     data = root / f"mismatch_{level:g}"
-    generate("generalization", data, seed, episodes, progress=False, mismatch_fixed=level)
+    generate("generalization", data, seed, episodes, progress=False, mismatch_fixed=level,
+             torque_lead=model.spec.residual.torque_lead)   # identified as the model pairs torque and state
     summary, _, _ = evaluate(model, data, "all", 64)
     seen = summary.get("observability", {})
     return {"balanced_pct": round(100 * summary["balanced_accuracy"], 2),
@@ -83,7 +84,7 @@ def healthy_alarms(model, level: float, minutes: float, seed: int, calibrate: bo
         streams = ArmSimulator(spec.sim_config()).run(spec.num_samples)
         robot = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=spec.payload_kg))
         if calibrate:
-            robot = calibrated(robot, calibrate_episode(spec, DEFAULT_INTEGRATOR))
+            robot = calibrated(robot, calibrate_episode(spec, DEFAULT_INTEGRATOR, model.spec.residual.torque_lead))
         pipeline = MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES), robot, clock_ns=lambda: 0)
         stamps = (10_000 + e * 100_000 + np.arange(int(EPISODE_S * 1000))) * MS
         out = feed_arrays(pipeline, stamps, JOINT_NAMES, {k: streams[k] for k in KEYS})

@@ -10,6 +10,10 @@ and fits the link inertial parameters, friction and reflected rotor inertia to t
 (fault_monitor/identification.py). Prints, per joint, the filtered torque residual with the
 URDF and with the identified model: what model error the monitor no longer sees. Run it on
 a minute or more of varied motion; directions the run does not excite keep the URDF's values.
+Each effort sample is paired with the motion it drove as the model's residuals pair them
+(`--torque-lead`, fault_monitor/residuals.py; the file records it and the monitor refuses a
+calibration paired otherwise than its model). The fit with the other pairing is printed too:
+where it is lower on every joint, the arm's stream has the other timing.
 Exit status 2 when the bag gives no usable stretch.
 """
 
@@ -23,10 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from fault_monitor.bag import BagError, open_bag
-from fault_monitor.identification import identify
+from fault_monitor.identification import IdentificationConfig, identify
 from fault_monitor.output_paths import OutputPathError, prepare_directory, prepare_file
 from fault_monitor.pipeline.decode import decode_joint_states
 from fault_monitor.replay.metadata import resolve_payload
+from fault_monitor.residuals import TORQUE_LEADS
 from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.monitor_parameters import DEFAULT_JOINTS
 
@@ -81,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="payload as configured on the controller, kg (default: the bag's metadata, else 0)")
     parser.add_argument("--joints", default=",".join(DEFAULT_JOINTS), help="comma-separated monitored joints")
     parser.add_argument("--joint-map", action="append", default=[], metavar="FROM:=TO")
+    parser.add_argument("--torque-lead", type=int, choices=TORQUE_LEADS, default=0,
+                        help="pair each effort sample with the state this many samples before it, as the model's "
+                        "residuals do (fault_monitor/residuals.py; the shipped model: 0)")
     args = parser.parse_args(argv)
     joints = tuple(j for j in args.joints.split(",") if j)
     try:
@@ -94,7 +102,10 @@ def main(argv: list[str] | None = None) -> int:
         if not stretches:
             raise ValueError(f"{args.bag}: no stretch of {MIN_STRETCH} consecutive 1 ms samples of {args.topic} with "
                              f"position, velocity and effort of {', '.join(joints)}")
-        calibration = identify(robot, [(s[:, 0], s[:, 1], s[:, 2]) for s in stretches], source=str(args.bag))
+        segments = [(s[:, 0], s[:, 1], s[:, 2]) for s in stretches]
+        calibration = identify(robot, segments, IdentificationConfig(torque_lead=args.torque_lead),
+                               source=str(args.bag))
+        other = identify(robot, segments, IdentificationConfig(torque_lead=1 - args.torque_lead))
     except (BagError, RobotModelError, ValueError) as exc:   # OutputPathError is a ValueError
         print(f"calibrate: {exc}", file=sys.stderr)
         return 2
@@ -112,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
     print("joint            residual rms with the URDF -> identified (N m, filtered)")
     for name, before, after in zip(joints, calibration.rms_nominal, calibration.rms_identified):
         print(f"{name:16s} {before:8.4f} -> {after:8.4f}")
+    # which sample's torque drove the measured motion is the stream's own timing: say which pairing fits it
+    print(f"identified residual rms with --torque-lead {other.torque_lead}: "
+          + " ".join(f"{x:.4f}" for x in other.rms_identified) + " N m"
+          + (f" (lower on {sum(np.less(other.rms_identified, calibration.rms_identified))} of {len(joints)} joints)"))
     return 0
 
 

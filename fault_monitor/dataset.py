@@ -109,6 +109,12 @@ class Dataset:
     def seed(self) -> int:
         return int(self.header["seed"])
 
+    @property
+    def torque_lead(self) -> int | None:
+        """The residual pairing its calibrations were identified with (residuals.py; 0 before the option), or None."""
+        calibration = self.header.get("calibration")
+        return int(calibration.get("torque_lead", 0)) if calibration else None
+
     def __len__(self) -> int:
         return len(self.records)
 

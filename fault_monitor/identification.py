@@ -11,7 +11,9 @@ determines them by least squares:
     F[tau_meas] ~ F[Y] theta + F[diag(y')] friction + F[diag(y'')] armature
 
 with F the residual front end's low-pass (residuals.py) on both sides and y'' the backward
-difference of y'. The fit is a ridge regression toward the nominal values (a prior of
+difference of y', each torque paired with the state and acceleration of the period it drove
+as the residual front end pairs them (`torque_lead`, residuals.py). The fit is a ridge
+regression toward the nominal values (a prior of
 `relative_prior` of each parameter's scale): directions the run does not excite stay at the
 URDF's values, which is also where they do not matter for torques like the run's.
 
@@ -31,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.signal import lfilter
 
-from fault_monitor.residuals import DEFAULT_BANDWIDTH, SAMPLE_PERIOD_S, WARM_UP_SAMPLES
+from fault_monitor.residuals import DEFAULT_BANDWIDTH, SAMPLE_PERIOD_S, TORQUE_LEADS, WARM_UP_SAMPLES, ResidualConfig
 from fault_monitor.robot_model import RobotModel, RobotModelError
 
 FORMAT = "fault_monitor.calibration/1"
@@ -45,6 +47,7 @@ class IdentificationConfig:
     decimate: int = 5                 # every n-th filtered sample enters the fit
     relative_prior: float = 0.15      # prior standard deviation, relative to each parameter's scale
     torque_noise: tuple[float, ...] = (0.05, 0.05, 0.05, 0.02, 0.02, 0.02)
+    torque_lead: int = 0              # as the residual front end's (residuals.py)
 
 
 @dataclass
@@ -59,11 +62,13 @@ class Calibration:
     rms_nominal: list[float] = field(default_factory=list)     # per joint, N m, on the run (filtered)
     rms_identified: list[float] = field(default_factory=list)
     source: str = ""
+    torque_lead: int = 0              # the pairing it was identified with (residuals.py); the monitor's must match
 
     def to_dict(self) -> dict:
         return {"format": FORMAT, "joints": list(self.joints), "inertial": self.inertial.tolist(),
                 "friction": self.friction.tolist(), "armature": self.armature.tolist(), "samples": self.samples,
-                "rms_nominal": self.rms_nominal, "rms_identified": self.rms_identified, "source": self.source}
+                "rms_nominal": self.rms_nominal, "rms_identified": self.rms_identified, "source": self.source,
+                "torque_lead": self.torque_lead}
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "calibration") -> "Calibration":
@@ -72,9 +77,13 @@ class Calibration:
         try:
             out = cls(np.asarray(d["inertial"], dtype=np.float64), np.asarray(d["friction"], dtype=np.float64),
                       np.asarray(d["armature"], dtype=np.float64), tuple(d["joints"]), int(d["samples"]),
-                      list(d.get("rms_nominal", [])), list(d.get("rms_identified", [])), str(d.get("source", "")))
+                      list(d.get("rms_nominal", [])), list(d.get("rms_identified", [])), str(d.get("source", "")),
+                      d.get("torque_lead", 0))     # files before the option: 0
         except (KeyError, TypeError, ValueError) as exc:
             raise RobotModelError(f"{where}: unreadable calibration ({exc!r})") from None
+        if isinstance(out.torque_lead, bool) or out.torque_lead not in TORQUE_LEADS:
+            raise RobotModelError(f"{where}: calibration torque_lead must be one of {TORQUE_LEADS}, "
+                                  f"got {out.torque_lead!r}")
         values = np.concatenate([out.inertial, out.friction, out.armature])
         if not np.all(np.isfinite(values)) or out.inertial.size != BODY_PARAMETERS * len(out.joints):
             raise RobotModelError(f"{where}: calibration values must be finite, {BODY_PARAMETERS} per body")
@@ -111,12 +120,20 @@ def _prior_scale(robot: RobotModel, config: IdentificationConfig) -> np.ndarray:
     return config.relative_prior * np.concatenate([scale, joint_scale])
 
 
-def _filtered_regressors(robot: RobotModel, y: np.ndarray, yd: np.ndarray, config: IdentificationConfig
-                         ) -> np.ndarray:
+def _paired(y: np.ndarray, yd: np.ndarray, tau: np.ndarray, torque_lead: int
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(y, y', y'', tau) of each period, the torque with the state and backward-difference acceleration it drove."""
+    acc = np.diff(yd, axis=0) / SAMPLE_PERIOD_S       # the period ending at sample k >= 1
+    if torque_lead:      # tau_(k-1) drove it, from the state at k-1
+        return y[:-1], yd[:-1], acc, tau[:-1]
+    return y, yd, np.vstack([np.zeros((1, y.shape[1])), acc]), tau   # sample 0 falls in the filter's warm-up
+
+
+def _filtered_regressors(robot: RobotModel, y: np.ndarray, yd: np.ndarray, acc: np.ndarray,
+                         config: IdentificationConfig) -> np.ndarray:
     """(T / decimate, J, P) regressor of every sample, low-passed (_smooth) like the torques."""
     model, data = robot.model, robot.model.createData()
     n, j = y.shape
-    acc = np.vstack([np.zeros((1, j)), np.diff(yd, axis=0) / SAMPLE_PERIOD_S])
     rows = np.zeros((n, j, BODY_PARAMETERS * j + 2 * j))
     for k in range(n):
         rows[k, :, : BODY_PARAMETERS * j] = pin.computeJointTorqueRegressor(model, data, y[k], yd[k], acc[k])
@@ -151,7 +168,8 @@ def identify(robot: RobotModel, segments: list[tuple[np.ndarray, np.ndarray, np.
         y, yd, tau = (np.asarray(a, dtype=np.float64) for a in (y, yd, tau))
         if y.shape[0] < 10 * WARM_UP_SAMPLES:
             continue
-        phis.append(_filtered_regressors(robot, y, yd, config))
+        y, yd, acc, tau = _paired(y, yd, tau, config.torque_lead)
+        phis.append(_filtered_regressors(robot, y, yd, acc, config))
         targets.append(_smooth(tau, config))
     if not phis:
         raise RobotModelError(f"identification needs a stretch of at least {10 * WARM_UP_SAMPLES} samples")
@@ -169,7 +187,15 @@ def identify(robot: RobotModel, segments: list[tuple[np.ndarray, np.ndarray, np.
     cut = BODY_PARAMETERS * j
     return Calibration(theta[:cut], theta[cut: cut + j], theta[cut + j:], robot.joints, n,
                        np.sqrt((before ** 2).mean(axis=0)).round(5).tolist(),
-                       np.sqrt((after ** 2).mean(axis=0)).round(5).tolist(), source)
+                       np.sqrt((after ** 2).mean(axis=0)).round(5).tolist(), source, config.torque_lead)
+
+
+def check_pairing(calibration: Calibration, residual: ResidualConfig, where: str = "calibration") -> None:
+    """Refuse a calibration identified with another pairing of torque and state than the model's residuals use."""
+    if calibration.torque_lead != residual.torque_lead:
+        raise RobotModelError(f"{where}: identified with torque_lead {calibration.torque_lead}, the model pairs torque "
+                              f"and state with torque_lead {residual.torque_lead} (residuals.py): rerun calibrate "
+                              f"--torque-lead {residual.torque_lead}")
 
 
 def calibrated(robot: RobotModel, calibration: Calibration) -> RobotModel:

@@ -29,6 +29,16 @@ and per joint:
           enters the dynamics) the standard error stays at its prior: no trace, which is
           what observability.py computes from.
 
+Timing (`torque_lead`): the backward difference y''_k = (y'_k - y'_(k-1)) / dt is the mean
+acceleration over the period that ENDS at sample k. A torque sensor or a motor current read
+with the encoder reports the torque that acted over that period: torque_lead 0, the default,
+pairs them as they come. A stream whose effort at k is the torque applied FROM k on (a
+driver that echoes its command as effort, and this project's simulator, whose tau_meas is
+the delivered torque of the step it starts) leads the state by one sample: torque_lead 1
+pairs tau_(k-1) with the state and acceleration of that period, so every residual output
+at k describes sample k-1 (1 ms late). README, "Timing: which torque drove which motion",
+has both measured.
+
 `ResidualFilter.process` takes consecutive samples of one contiguous stretch of
 /joint_states and carries its state to the next call, so a block of any size gives the same
 values as sample by sample; `reset()` starts a new stretch (after a gap or a restart).
@@ -50,6 +60,7 @@ SAMPLE_PERIOD_S = 1e-3
 DEFAULT_BANDWIDTH = 50.0            # 1/s: the residual filter's bandwidth (8 Hz)
 JACOBIAN_EVERY = 10                 # samples between evaluations of the dynamics' Jacobian
 WARM_UP_SAMPLES = 60                # three filter time constants before a residual counts
+TORQUE_LEADS = (0, 1)
 RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single",
                    "misfit")
 
@@ -59,20 +70,27 @@ class ResidualConfig:
     bandwidth: float = DEFAULT_BANDWIDTH
     noise: tuple[float, ...] = (0.03, 0.03, 0.03, 0.01, 0.01, 0.01)  # r_m noise per joint (N m), for whitening
     estimator: EstimatorConfig = EstimatorConfig()
+    torque_lead: int = 0    # samples by which the effort stream leads the state it drives (see above)
 
     def __post_init__(self) -> None:
+        if self.torque_lead not in TORQUE_LEADS:
+            raise ValueError(f"residual torque_lead must be one of {TORQUE_LEADS} samples, got {self.torque_lead!r}")
         if not (np.isfinite(self.bandwidth) and 0 < self.bandwidth * SAMPLE_PERIOD_S < 1):
             raise ValueError(f"residual bandwidth must lie in (0, {1 / SAMPLE_PERIOD_S:g}) 1/s, got {self.bandwidth}")
         if not all(np.isfinite(x) and x > 0 for x in self.noise):
             raise ValueError(f"residual noise levels must be finite and > 0, got {list(self.noise)}")
 
     def to_dict(self) -> dict:
-        return {"bandwidth": self.bandwidth, "noise": list(self.noise), "estimator": self.estimator.to_dict()}
+        return {"bandwidth": self.bandwidth, "noise": list(self.noise), "estimator": self.estimator.to_dict(),
+                "torque_lead": self.torque_lead}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ResidualConfig":
+        lead = d.get("torque_lead", 0)     # models before it: 0
+        if isinstance(lead, bool) or not isinstance(lead, int):
+            raise ValueError(f"residual torque_lead must be an integer number of samples, got {lead!r}")
         return cls(bandwidth=float(d["bandwidth"]), noise=tuple(float(x) for x in d["noise"]),
-                   estimator=EstimatorConfig.from_dict(d["estimator"]))
+                   estimator=EstimatorConfig.from_dict(d["estimator"]), torque_lead=lead)
 
 
 @dataclass
@@ -103,6 +121,7 @@ class ResidualFilter:
         self.samples = 0
         self._last_y = np.zeros(j)
         self._last_yd = np.zeros(j)
+        self._last_tau = np.zeros(j)
         self._filtered = np.zeros(j)        # F[...] state: r_m of the previous sample
         self._acc_filtered = np.zeros(j)    # F[y''] state
         self._jacobians: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -111,14 +130,17 @@ class ResidualFilter:
 
     def process(self, y: np.ndarray, yd: np.ndarray, tau: np.ndarray) -> ResidualBlock:
         """Residuals of the next T samples: y, yd, tau (T, J) float64 sensed position, velocity, torque."""
-        y = np.asarray(y, dtype=np.float64)
-        yd = np.asarray(yd, dtype=np.float64)
-        tau = np.asarray(tau, dtype=np.float64)
+        y = y_in = np.asarray(y, dtype=np.float64)
+        yd = yd_in = np.asarray(yd, dtype=np.float64)
+        tau = tau_in = np.asarray(tau, dtype=np.float64)
         n, j = y.shape
         prev_y = np.vstack([self._last_y if self.samples else y[:1], y[:-1]])
         prev_yd = np.vstack([self._last_yd if self.samples else yd[:1], yd[:-1]])
         jump = y - prev_y - 0.5 * SAMPLE_PERIOD_S * (yd + prev_yd)
         acc = (yd - prev_yd) / SAMPLE_PERIOD_S
+        if self.config.torque_lead:   # the period's torque came one sample earlier: its start's state with it
+            tau = np.vstack([self._last_tau if self.samples else tau[:1], tau[:-1]])
+            y, yd = prev_y, prev_yd
         model_torque, dq, dv, inertia = self._dynamics(y, yd, acc)
         r_m = self._low_pass(tau - model_torque - self.robot.friction * yd, "_filtered")
         acc_f = self._low_pass(acc, "_acc_filtered")
@@ -129,7 +151,7 @@ class ResidualFilter:
         white = self._inv_sigma[None, :, None] * valid[:, None, None]
         est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :] * valid[:, None])
         self.samples += n
-        self._last_y, self._last_yd = y[-1].copy(), yd[-1].copy()
+        self._last_y, self._last_yd, self._last_tau = y_in[-1].copy(), yd_in[-1].copy(), tau_in[-1].copy()
         return ResidualBlock(**{f.name: getattr(est, f.name) for f in fields(SensorEstimates)}, r_m=r_m, jump=jump,
                              valid=valid)
 

@@ -31,7 +31,7 @@ from fault_monitor.model_metadata import describe_and_save
 from fault_monitor.model_input import KINDS, InputSpec
 from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.output_paths import prepare_file
-from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
+from fault_monitor.residuals import TORQUE_LEADS, WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.sensor_estimator import EstimatorConfig
 from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation
 from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
@@ -83,10 +83,12 @@ def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
                    gain_floor=tuple(float(x) for x in np.percentile(gains, 99, axis=0).round(3)))
 
 
-def input_spec(dataset: Dataset, kind: str, context: bool, misfit_scaling: bool = False) -> InputSpec:
+def input_spec(dataset: Dataset, kind: str, context: bool, misfit_scaling: bool = False,
+               torque_lead: int | None = None) -> InputSpec:
     joints = len(dataset.header.get("joint_names", ())) or 6
     if kind == "residual":
-        residual = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=misfit_scaling))
+        torque_lead = (dataset.torque_lead or 0) if torque_lead is None else torque_lead
+        residual = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=misfit_scaling), torque_lead=torque_lead)
         return InputSpec(kind="residual", context=context, joints=joints,
                          residual=calibrate_residual_noise(dataset, residual))
     return InputSpec(kind=kind, context=context, joints=joints, fusion=Fusion(mode=kind))
@@ -94,11 +96,11 @@ def input_spec(dataset: Dataset, kind: str, context: bool, misfit_scaling: bool 
 
 def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = DEFAULT_HOP, kind: str = "residual",
                context: bool = True, config: TrainConfig = TrainConfig(),
-               command_dropout: float = DEFAULT_COMMAND_DROPOUT, command: str = "", misfit_scaling: bool = False
-               ) -> dict:
+               command_dropout: float = DEFAULT_COMMAND_DROPOUT, command: str = "", misfit_scaling: bool = False,
+               torque_lead: int | None = None) -> dict:
     """Train, score on the test split, save; returns the metadata written."""
     dataset = Dataset(data)
-    spec = input_spec(dataset, kind, context, misfit_scaling)
+    spec = input_spec(dataset, kind, context, misfit_scaling, torque_lead)
     observability = calibrate_observability(dataset, spec, window)
     windows = build_windows(dataset, window, hop, spec, split_seed=config.seed,
                             command_dropout=command_dropout if kind == "residual" else 0.0,
@@ -127,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="share of training windows without /joint_commands (residual input)")
     parser.add_argument("--misfit-scaling", action=argparse.BooleanOptionalAction, default=False,
                         help="deflate the sensor estimator's z-scores by its fit's misfit (sensor_estimator.py)")
+    parser.add_argument("--torque-lead", type=int, choices=TORQUE_LEADS, default=None,
+                        help="samples by which the effort stream leads the state it drives (residuals.py; default: "
+                        "what the dataset's calibrations were identified with)")
     defaults = TrainConfig()
     for name, value in defaults.to_dict().items():
         if name == "progress":
@@ -145,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         prepare_file(args.out, "--out")   # before the training, not after it
         meta = train_dcnn(args.data, args.out, args.window, args.hop, args.kind, args.context, config,
                           args.command_dropout, command="train " + " ".join(sys.argv[1:] if argv is None else argv),
-                          misfit_scaling=args.misfit_scaling)
+                          misfit_scaling=args.misfit_scaling, torque_lead=args.torque_lead)
     except (DatasetError, FloatingPointError, ValueError) as exc:   # OutputPathError is a ValueError
         print(f"train: {exc}", file=sys.stderr)
         return 2

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fault_monitor.dataset import Dataset, EpisodeRecord
+from fault_monitor.dataset import Dataset, DatasetError, EpisodeRecord
 from fault_monitor.identification import Calibration, calibrated
 from fault_monitor.labels import HEALTHY
 from fault_monitor.model_input import InputSpec
@@ -152,6 +152,15 @@ def _all_signals(dataset: Dataset, spec: InputSpec, wanted: list[int], workers: 
     return dict(map_jobs(_episode_job, jobs, workers if len(jobs) >= 4 else 1, ordered=False, chunksize=4))
 
 
+def check_torque_lead(dataset: Dataset, spec: InputSpec) -> None:
+    """Refuse residuals paired one way with calibrations identified the other way: a model error of its own."""
+    lead = dataset.torque_lead
+    if spec.kind == "residual" and lead is not None and lead != spec.residual.torque_lead:
+        raise DatasetError(f"{dataset.root}: its calibrations were identified with torque_lead {lead}, the model's "
+                           f"residuals pair with torque_lead {spec.residual.torque_lead} (residuals.py; "
+                           "generate_dataset --torque-lead)")
+
+
 def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_label_fraction: float = 0.25,
                   split_seed: int = 0, episodes: list[int] | None = None, command_dropout: float = 0.0,
                   observability: ObservabilityConfig = ObservabilityConfig(), workers: int = 2) -> WindowSet:
@@ -163,6 +172,7 @@ def build_windows(dataset: Dataset, window: int, hop: int, spec: InputSpec, min_
     """
     if window < 8 or hop < 1:
         raise ValueError(f"window {window} and hop {hop} must be >= 8 and >= 1")
+    check_torque_lead(dataset, spec)
     wanted = [i for i, r in enumerate(dataset.records) if episodes is None or r.episode_id in set(episodes)]
     signals = _all_signals(dataset, spec, wanted, workers)
     first = WARM_UP_SAMPLES if spec.kind == "residual" else 0

@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fault_monitor.identification import Calibration, identify
+from fault_monitor.identification import Calibration, IdentificationConfig, identify
 from fault_monitor.robot_model import RobotParameters, build_robot_model
 from sim_joint.protocols import EpisodeSpec, random_trajectory
 from sim_joint.robot import JOINT_NAMES
@@ -38,10 +38,11 @@ def calibration_segments(spec: EpisodeSpec, integrator: str) -> list[tuple[np.nd
     return out
 
 
-def calibrate_episode(spec: EpisodeSpec, integrator: str) -> Calibration:
+def calibrate_episode(spec: EpisodeSpec, integrator: str, torque_lead: int = 0) -> Calibration:
     """Identify the dynamics of the episode's plant, as the monitor would know them."""
     nominal = build_robot_model(None, JOINT_NAMES, RobotParameters(payload_kg=spec.payload_kg))
-    return identify(nominal, calibration_segments(spec, integrator), source=f"episode {spec.episode_id}")
+    return identify(nominal, calibration_segments(spec, integrator), IdentificationConfig(torque_lead=torque_lead),
+                    source=f"episode {spec.episode_id}")
 
 
 def calibration_array(calibration: Calibration) -> np.ndarray:

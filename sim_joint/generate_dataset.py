@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from fault_monitor.dataset import EpisodeRecord, append_index, write_episode, write_header
 from fault_monitor.output_paths import OutputPathError, prepare_directory
+from fault_monitor.residuals import TORQUE_LEADS
 from fault_monitor.worker_pool import map_jobs, worker_count
 from sim_joint.calibration_run import CALIBRATION_SEGMENT_S, CALIBRATION_SEGMENTS, calibrate_episode, calibration_array
 from sim_joint.integrator import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
@@ -41,48 +42,51 @@ from sim_joint.robot import JOINT_NAMES
 from sim_joint.simulator import STREAMS, ArmSimulator
 
 
-def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = False) -> dict:
+def simulate(spec: EpisodeSpec, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = False,
+             torque_lead: int = 0) -> dict:
     """Run one episode.
 
-    Returns every stream (n, 6), `label`, and with `calibration` the identified dynamics of its plant.
+    Returns every stream (n, 6), `label`, and with `calibration` the identified dynamics of its plant
+    (identified with the residual front end's `torque_lead`, residuals.py).
     """
     sim = ArmSimulator(replace(spec.sim_config(), integrator=integrator), schedule=spec.schedule())
     out = sim.run(spec.num_samples)
     arrays = {name: out[name] for name in STREAMS} | {"label": out.label}
     if calibration:
-        arrays["calibration"] = calibration_array(calibrate_episode(spec, integrator))
+        arrays["calibration"] = calibration_array(calibrate_episode(spec, integrator, torque_lead))
     return arrays
 
 
-def _work(args: tuple[Path, dict, str, bool]) -> tuple[EpisodeRecord, float]:
-    root, spec_dict, integrator, calibration = args
+def _work(args: tuple[Path, dict, str, bool, int]) -> tuple[EpisodeRecord, float]:
+    root, spec_dict, integrator, calibration, torque_lead = args
     start = time.process_time()
     with threadpool_limits(1):  # one process per core: BLAS threads on top would fight over them
-        arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator, calibration)
+        arrays = simulate(EpisodeSpec.from_dict(spec_dict), integrator, calibration, torque_lead)
     record = write_episode(root, spec_dict, arrays)
     return record, time.process_time() - start
 
 
 def generate(protocol: str, out: Path, seed: int, num_episodes: int | None = None, workers: int | None = None,
              progress: bool = True, limit: int | None = None, mismatch_max: float = 0.0,
-             mismatch_fixed: float | None = None, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = True
-             ) -> dict:
+             mismatch_fixed: float | None = None, integrator: str = DEFAULT_INTEGRATOR, calibration: bool = True,
+             torque_lead: int = 0) -> dict:
     """Write the dataset; returns throughput figures (simulated s per CPU s).
 
     limit keeps only the first `limit` episodes of the protocol (quick checks); mismatch_max
     and mismatch_fixed: plant-versus-model mismatch (module doc); integrator: see
-    sim_joint/integrator.py (euler_0.1ms reproduces datasets made before rk4_1ms).
+    sim_joint/integrator.py (euler_0.1ms reproduces datasets made before rk4_1ms); torque_lead: the
+    residual front end's pairing of torque and state the calibrations are identified with (residuals.py).
     """
     check_integrator(integrator)
     specs = episodes_for(protocol, seed, num_episodes, mismatch_max, mismatch_fixed)[:limit]
     mismatch = ({"mode": "fixed", "magnitude": mismatch_fixed} if mismatch_fixed is not None
                 else {"mode": "uniform", "max": mismatch_max} if mismatch_max else {"mode": "none"})
     header = {"num_episodes": len(specs), "mismatch": mismatch, "integrator": integrator,
-              "calibration": {"segments": CALIBRATION_SEGMENTS, "segment_s": CALIBRATION_SEGMENT_S} if calibration
-              else None}
+              "calibration": {"segments": CALIBRATION_SEGMENTS, "segment_s": CALIBRATION_SEGMENT_S,
+                              "torque_lead": torque_lead} if calibration else None}
     write_header(out, protocol, seed, JOINT_NAMES, STREAMS, header)
     workers = max(1, min(worker_count(workers or os.cpu_count() or 1), len(specs)))
-    jobs = [(out, spec.to_dict(), integrator, calibration) for spec in specs]
+    jobs = [(out, spec.to_dict(), integrator, calibration, torque_lead) for spec in specs]
     cpu = 0.0
     wall = time.perf_counter()
     records = []
@@ -117,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="the plant's integrator (sim_joint/integrator.py); euler_0.1ms reproduces older datasets")
     parser.add_argument("--no-calibration", action="store_true",
                         help="leave out each episode's identified dynamics (the monitor then uses the nominal URDF)")
+    parser.add_argument("--torque-lead", type=int, choices=TORQUE_LEADS, default=0,
+                        help="identify each episode's dynamics with tau_meas paired this many samples ahead of the "
+                        "state (fault_monitor/residuals.py; 0 keeps datasets made before the option)")
     mismatch = parser.add_mutually_exclusive_group()
     mismatch.add_argument("--mismatch", type=float, default=0.0, metavar="M",
                           help=f"plant-versus-model mismatch drawn per episode uniform in [0, M], M <= {MAX_MISMATCH} "
@@ -142,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--mismatch and --mismatch-fixed apply to the generalization protocol only")
     stats = generate(args.protocol, args.out, args.seed, args.episodes, args.workers, limit=args.limit,
                      mismatch_max=args.mismatch, mismatch_fixed=args.mismatch_fixed, integrator=args.integrator,
-                     calibration=not args.no_calibration)
+                     calibration=not args.no_calibration, torque_lead=args.torque_lead)
     print(f"wrote {stats['episodes']} episodes ({stats['simulated_s']:.0f} simulated s) to {args.out} in "
           f"{stats['wall_s']:.1f} s wall; {stats['realtime_per_core']:.1f}x real time per core")
     return 0

@@ -222,11 +222,14 @@ def test_bad_clients_are_logged_and_the_others_keep_streaming(stack):
 def test_decimation_thins_joint_streams_alike_and_never_touches_labels(stack):
     _, thinned_url = start_bridge(stack["procs"], stack["env"], "decimate_hz:=100.0")
 
-    async def stamps(url: str, seconds: float) -> dict[str, list[int]]:
+    async def stamps(url: str, seconds: float, both_ready: asyncio.Barrier) -> dict[str, list[int]]:
         async with FoxgloveClient.connect(url) as client:
             await client.subscribe(["/joint_states", "/joint_commands", "/fault_label"])
             await client.next_message_on("/joint_states", 30)
             await client.next_message_on("/fault_label", 60)
+            # both clients count over the same seconds: on a loaded machine one could be labelled seconds after the
+            # other, and two windows that did not overlap compared nothing (a failure seen with a bench beside it)
+            await asyncio.wait_for(both_ready.wait(), 60)
             client.drain()
             out: dict[str, list[int]] = {"/joint_states": [], "/joint_commands": [], "/fault_label": []}
             end = time.monotonic() + seconds
@@ -236,7 +239,8 @@ def test_decimation_thins_joint_streams_alike_and_never_touches_labels(stack):
             return out
 
     async def both():
-        return await asyncio.gather(stamps(stack["url"], 4.0), stamps(thinned_url, 4.0))
+        ready = asyncio.Barrier(2)
+        return await asyncio.gather(stamps(stack["url"], 4.0, ready), stamps(thinned_url, 4.0, ready))
 
     full, thinned = run(both())
     # over the thinned stream's own span (the full client's may be shorter: it can start later)

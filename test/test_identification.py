@@ -10,7 +10,7 @@ from conftest import executable
 from model_fixtures import write_untrained_model
 
 from fault_monitor.bag.samples import write_ros1
-from fault_monitor.identification import Calibration, calibrated, identify
+from fault_monitor.identification import Calibration, IdentificationConfig, calibrated, identify
 from fault_monitor.residuals import ResidualFilter
 from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
 from sim_joint.messages import joint_state
@@ -40,9 +40,21 @@ def healthy_offset_z(robot, streams):
 
 
 @pytest.fixture(scope="module")
-def at_ten_percent(nominal):
-    segments = [run(0.1, 100 + s, 8.0, seed=10 + s) for s in range(6)]
-    return calibrated(nominal, identify(nominal, segments, source="test")), run(0.1, 999, 5.0)
+def ten_percent_segments():
+    return [run(0.1, 100 + s, 8.0, seed=10 + s) for s in range(6)]
+
+
+@pytest.fixture(scope="module")
+def at_ten_percent(nominal, ten_percent_segments):
+    return calibrated(nominal, identify(nominal, ten_percent_segments, source="test")), run(0.1, 999, 5.0)
+
+
+def test_pairing_each_torque_with_the_period_it_drives_explains_the_simulator_better(nominal, ten_percent_segments):
+    """The simulator's tau_meas at k is the torque applied from k on (residuals.py, torque_lead 1)."""
+    as_read = identify(nominal, ten_percent_segments)
+    paired = identify(nominal, ten_percent_segments, IdentificationConfig(torque_lead=1))
+    assert (np.asarray(paired.rms_identified) < np.asarray(as_read.rms_identified)).all(), \
+        (paired.rms_identified, as_read.rms_identified)
 
 
 def test_a_mismatched_arm_looks_faulty_with_the_urdf_and_healthy_identified(nominal, at_ten_percent):
@@ -68,6 +80,20 @@ def test_a_calibration_survives_its_file(tmp_path, nominal):
     calibration.save(tmp_path / "c.json")
     again = Calibration.load(tmp_path / "c.json")
     assert np.array_equal(again.inertial, calibration.inertial) and again.joints == tuple(JOINT_NAMES)
+
+
+def test_a_calibrations_pairing_travels_in_its_file_and_older_files_read_as_zero(tmp_path, nominal):
+    calibration = identify(nominal, [run(0.05, 300, 6.0)], IdentificationConfig(torque_lead=1))
+    calibration.save(tmp_path / "c.json")
+    assert Calibration.load(tmp_path / "c.json").torque_lead == 1
+    older = json.loads((tmp_path / "c.json").read_text())
+    del older["torque_lead"]                          # written before the option
+    (tmp_path / "c.json").write_text(json.dumps(older))
+    assert Calibration.load(tmp_path / "c.json").torque_lead == 0
+    for bad in (2, "1", True):
+        (tmp_path / "c.json").write_text(json.dumps(older | {"torque_lead": bad}))
+        with pytest.raises(RobotModelError, match="calibration torque_lead must be one of"):
+            Calibration.load(tmp_path / "c.json")
 
 
 @pytest.mark.parametrize("text, message", [
@@ -101,12 +127,24 @@ def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_en
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert "upperArm_joint" in result.stdout and json.loads(out.read_text())["samples"] == len(y)
+    # the simulator's effort leads its state by a sample (residuals.py): the other pairing fits it better
+    other = result.stdout.split("identified residual rms with --torque-lead 1:")[1].split("N m")[0]
+    as_read = json.loads(out.read_text())["rms_identified"]
+    assert sum(map(float, other.split())) < 0.95 * sum(as_read), (other, as_read)
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     model = write_untrained_model(tmp_path / "m.pt")
     refused = subprocess.run([executable("monitor"), "--ros-args", "-p", f"model_path:={model}", "-p",
                               f"calibration:={bad}"], env=ros_env, capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "not a fault_monitor calibration" in refused.stderr
+    assert "Traceback" not in refused.stderr
+    paired_otherwise = tmp_path / "lead1.json"
+    paired_otherwise.write_text(json.dumps(json.loads(out.read_text()) | {"torque_lead": 1}))
+    refused = subprocess.run([executable("monitor"), "--ros-args", "-p", f"model_path:={model}", "-p",
+                              f"calibration:={paired_otherwise}"], env=ros_env, capture_output=True, text=True,
+                             timeout=60)
+    assert refused.returncode == 2 and "identified with torque_lead 1, the model pairs torque and state with " \
+        "torque_lead 0" in refused.stderr, refused.stderr
     assert "Traceback" not in refused.stderr
 
 

@@ -6,6 +6,7 @@ import json
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
 from conftest import STARTUP_S, executable, wait_for
@@ -13,6 +14,8 @@ from model_fixtures import write_untrained_model
 from replay_bags import replay_in_process, write_bag
 
 from fault_monitor.bag import BagWriter, read_bag
+from fault_monitor.identification import Calibration, nominal_parameters
+from fault_monitor.robot_model import RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import FAULT_LABEL_KEYS, status_values
 from sim_joint.messages import joint_state
 from sim_joint.robot import JOINT_NAMES
@@ -119,6 +122,10 @@ def test_nothing_usable_gives_a_non_zero_exit(tmp_path, model_path, run, monkeyp
 
 def test_bad_options_are_refused(tmp_path, streams, model_path, run):
     bag = write_bag(tmp_path / "b.mcap", streams, n=10)
+    robot = build_robot_model(None, JOINT_NAMES, RobotParameters())
+    paired_otherwise = tmp_path / "lead1.json"       # identified with the other pairing than the model's (0)
+    Calibration(nominal_parameters(robot), robot.friction.copy(), np.asarray(robot.model.armature).copy(),
+                tuple(JOINT_NAMES), 1, torque_lead=1).save(paired_otherwise)
     for args, expected in ((["--live", "--speed", "0"], "--speed must be a finite number > 0"),
                            (["--live", "--wait-for-subscribers", "-1"],
                             "--wait-for-subscribers must be a finite number >= 0"),
@@ -133,7 +140,9 @@ def test_bad_options_are_refused(tmp_path, streams, model_path, run):
                            (["--live", "--wait-for-subscribers", "nan"], "--wait-for-subscribers must be"),
                            (["--alpha", "nan"], "--alpha must lie in [0, 4], got nan"),
                            (["--alpha", "5"], "--alpha must lie in [0, 4], got 5.0"),
-                           (["--live", "--alpha", "0.5"], "--alpha applies offline")):
+                           (["--live", "--alpha", "0.5"], "--alpha applies offline"),
+                           (["--calibration", str(paired_otherwise)], "identified with torque_lead 1, the model pairs "
+                            "torque and state with torque_lead 0")):
         result = run([bag, "--model", model_path, "--no-output", *args])
         assert result.returncode == 1 and expected in result.stderr, (args, result.stderr)
         assert "Traceback" not in result.stderr

@@ -11,7 +11,7 @@ from fault_monitor.robot_model import RobotParameters, build_robot_model
 from fault_monitor.sensor_estimator import EstimatorConfig
 from sim_joint.faults import nominal_fault
 from sim_joint.robot import JOINT_NAMES
-from sim_joint.simulator import ArmSimulator, ScheduledFault, SimConfig
+from sim_joint.simulator import ArmSimulator, NoiseConfig, ScheduledFault, SimConfig
 
 ONSET = 1500
 STEADY = slice(3000, 5000)    # well after the onset: the estimator has settled
@@ -23,6 +23,7 @@ def robot():
 
 
 MISFIT_SCALED = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=True))
+TORQUE_LEAD = ResidualConfig(torque_lead=1)
 
 
 def run(robot, code=None, joint=0, seed=1, config=ResidualConfig()):
@@ -32,7 +33,8 @@ def run(robot, code=None, joint=0, seed=1, config=ResidualConfig()):
     return out, ResidualFilter(robot, config).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
 
 
-@pytest.mark.parametrize("config", [ResidualConfig(), MISFIT_SCALED], ids=["plain", "misfit_scaled"])
+@pytest.mark.parametrize("config", [ResidualConfig(), MISFIT_SCALED, TORQUE_LEAD],
+                         ids=["plain", "misfit_scaled", "torque_lead"])
 def test_blocks_of_any_size_give_the_same_residuals(robot, config):
     out, whole = run(robot, "F3", 2, config=config)
     f = ResidualFilter(robot, config)
@@ -125,3 +127,32 @@ def test_misfit_scaling_travels_in_the_model_metadata_and_older_models_read_as_o
     older["estimator"]["misfit_scaling"] = "yes"
     with pytest.raises(ValueError, match="misfit_scaling must be true or false, got 'yes'"):
         ResidualConfig.from_dict(older)
+
+
+@pytest.mark.parametrize("code, joint", [("F4", 2), ("F6", 2), ("F6", 4), ("F7", 1)])
+def test_with_the_torque_paired_to_the_period_it_drives_an_actuator_onset_leaves_r_m_alone(robot, code, joint):
+    """The simulator's tau_meas at k is the torque it applies from k on (torque_lead 1).
+
+    Read as the torque that acted up to k (torque_lead 0), the onset's torque step is paired with an
+    acceleration that has not answered it yet, and r_m spikes on the faulty joint (a sensor-like trace of an
+    actuator fault); paired with the period it drives, r_m stays at the model's error. Noise-free, so that the
+    onset is all there is.
+    """
+    schedule = [ScheduledFault(ONSET / 1000, joint, nominal_fault(get_label(code), float(robot.torque_limit[joint])))]
+    out = ArmSimulator(SimConfig(payload_kg=1.5, seed=1, noise=NoiseConfig(scale=0.0)), schedule=schedule).run(2500)
+    streams = out["q_sensor"], out["v_sensor"], out["tau_meas"]
+    onset = slice(ONSET, ONSET + 100)
+    as_read = np.abs(ResidualFilter(robot).process(*streams).r_m[onset, joint]).max()
+    paired = np.abs(ResidualFilter(robot, TORQUE_LEAD).process(*streams).r_m[onset, joint]).max()
+    assert as_read > 0.05 and paired < 0.01, (as_read, paired)
+
+
+def test_torque_lead_travels_in_the_model_metadata_and_older_models_read_as_zero():
+    assert ResidualConfig.from_dict(TORQUE_LEAD.to_dict()) == TORQUE_LEAD
+    older = TORQUE_LEAD.to_dict()
+    del older["torque_lead"]                          # metadata written before the option existed
+    assert ResidualConfig.from_dict(older).torque_lead == 0
+    for bad, reason in ((2, "must be one of \\(0, 1\\) samples, got 2"), ("1", "an integer number of samples, got '1'"),
+                        (True, "an integer number of samples, got True")):
+        with pytest.raises(ValueError, match=reason):
+            ResidualConfig.from_dict(older | {"torque_lead": bad})

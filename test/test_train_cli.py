@@ -56,3 +56,24 @@ def test_an_out_path_that_cannot_be_checked_is_refused(tmp_path, capsys):
     assert main(["--data", str(tmp_path / "not_read"), "--out", str(tmp_path / ("x" * 300) / "m.pt")]) == 2
     err = capsys.readouterr().err
     assert "--out" in err and "cannot check" in err and "Traceback" not in err, err
+
+
+@pytest.fixture(scope="module")
+def one_episode_dataset(tmp_path_factory):
+    """One generalization episode with its calibration identified as read (torque_lead 0)."""
+    from sim_joint.generate_dataset import generate
+
+    out = tmp_path_factory.mktemp("data") / "one"
+    generate("generalization", out, seed=1, num_episodes=10, workers=1, progress=False, limit=1)
+    return out
+
+
+def test_residuals_paired_unlike_the_datasets_calibrations_are_refused(one_episode_dataset, tmp_path, capsys):
+    """A calibration identified with one pairing of torque and state is a model error under the other."""
+    from fault_monitor.dataset import Dataset
+
+    assert Dataset(one_episode_dataset).torque_lead == 0
+    code = main(["--data", str(one_episode_dataset), "--out", str(tmp_path / "m.pt"), "--torque-lead", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "its calibrations were identified with torque_lead 0" in err, err
+    assert "Traceback" not in err and not (tmp_path / "m.pt").exists()

@@ -28,7 +28,7 @@ from fault_monitor.replay.options import (COMMANDS, DIAGNOSTIC_ARRAY, DIAGNOSTIC
                                           STATES, STREAM_OF_TOPIC, TRUTH, ReplayOptions, UsageError)
 from fault_monitor.replay.outputs import prepare_directory
 from fault_monitor.replay.timeline import CLASSIFYING, LabelChanges
-from fault_monitor.identification import Calibration, calibrated
+from fault_monitor.identification import Calibration, calibrated, check_pairing
 from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message, status_values
 from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
@@ -164,7 +164,11 @@ def robot_for(model: LoadedModel, monitored: tuple[str, ...], payload: Payload,
         return None
     try:
         robot = build_robot_model(None, monitored, RobotParameters(payload_kg=payload.kg))
-        return calibrated(robot, Calibration.load(calibration)) if calibration is not None else robot
+        if calibration is None:
+            return robot
+        identified = Calibration.load(calibration)
+        check_pairing(identified, model.spec.residual, f"--calibration {calibration}")
+        return calibrated(robot, identified)
     except RobotModelError as exc:
         raise UsageError(f"robot model: {exc}") from None
 

@@ -35,7 +35,7 @@ from std_srvs.srv import Trigger
 
 from fault_monitor.model_io import ModelLoadError, default_model_path, load_model
 from fault_monitor.pipeline import STREAMS, MonitorPipeline, PipelineConfig, PipelineOutput
-from fault_monitor.identification import Calibration, calibrated
+from fault_monitor.identification import Calibration, calibrated, check_pairing
 from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message
 from fault_monitor.ros.input_reliability import InputReliability
@@ -82,6 +82,8 @@ class MonitorNode(Node):
             except ModelLoadError as exc:
                 raise StartupError(f"operating_point_alpha {alpha:g}: {exc}") from None
         try:
+            if self.calibration is not None and model.spec.kind == "residual":
+                check_pairing(self.calibration, model.spec.residual, f"calibration {values['calibration']}")
             robot = self._robot(values["robot_description"] or None) if model.spec.kind == "residual" else None
             config = PipelineConfig(joints=joints, hop=int(values["hop_ms"]), debounce=int(values["debounce"]),
                                     confidence_threshold=float(values["confidence_threshold"]),
