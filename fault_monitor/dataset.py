@@ -113,7 +113,12 @@ class Dataset:
     def torque_lead(self) -> int | None:
         """The residual pairing its calibrations were identified with (residuals.py; 0 before the option), or None."""
         calibration = self.header.get("calibration")
-        return int(calibration.get("torque_lead", 0)) if calibration else None
+        if not calibration:
+            return None
+        lead = calibration.get("torque_lead", 0)
+        if isinstance(lead, bool) or lead not in (0, 1):
+            raise DatasetError(f"{self.root / 'dataset.json'}: calibration torque_lead must be 0 or 1, got {lead!r}")
+        return lead
 
     def __len__(self) -> int:
         return len(self.records)

@@ -77,3 +77,18 @@ def test_residuals_paired_unlike_the_datasets_calibrations_are_refused(one_episo
     err = capsys.readouterr().err
     assert code == 2 and "its calibrations were identified with torque_lead 0" in err, err
     assert "Traceback" not in err and not (tmp_path / "m.pt").exists()
+
+
+def test_a_dataset_header_with_an_unknown_pairing_is_refused(one_episode_dataset, tmp_path):
+    import json
+    import shutil
+
+    from fault_monitor.dataset import Dataset, DatasetError
+
+    copy = tmp_path / "copy"
+    shutil.copytree(one_episode_dataset, copy)
+    header = json.loads((copy / "dataset.json").read_text())
+    header["calibration"]["torque_lead"] = "1"
+    (copy / "dataset.json").write_text(json.dumps(header))
+    with pytest.raises(DatasetError, match="calibration torque_lead must be 0 or 1, got '1'"):
+        Dataset(copy).torque_lead
