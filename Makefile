@@ -107,7 +107,8 @@ ensemble: $(STAMP) $(UNSEEN) $(VALIDATION) $(ENSEMBLE_MEMBERS)
 # The torque-pairing lead (README, "Timing: which torque drove which motion"): the shipped recipe on the
 # same 800 episodes identified and paired with torque_lead 1, scored on the same unseen and validation
 # episodes (their calibrations identified the same way) at the shipped class-wise powers, and online.
-# About 80 min on 2 cores (the 1 000 episodes' commissioning runs are most of it).
+# Then F8 at 0.25, chosen on bench_monitor's onsets and confirmed on validation. About 90 min on 2 cores
+# (the 1 000 episodes' commissioning runs are most of it).
 LEAD1 := data/lead1
 $(LEAD1)/generalization/dataset.json: | $(STAMP)
 	$(BIN)/generate_dataset --protocol generalization --episodes 800 --seed 1 --mismatch 0.1 --torque-lead 1 \
@@ -128,6 +129,14 @@ torque-lead: $(STAMP) data/exp/lead1c.pt $(LEAD1)/unseen/dataset.json $(LEAD1)/v
 	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/validation --split all --hop 64 \
 		--out results/torque_lead/lead1_classwise_validation
 	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/lead1c_cw.pt --tag torque_lead1
+	cp data/exp/lead1c.pt data/exp/lead1c_f8.pt && cp data/exp/lead1c.json data/exp/lead1c_f8.json
+	$(BIN)/python tools/set_operating_point.py --model data/exp/lead1c_f8.pt \
+		--class-alpha F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.25 F9=0.25 F10=0.75
+	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/lead1c_f8.pt --tag torque_lead1_f8_025
+	$(BIN)/evaluate --model data/exp/lead1c_f8.pt --data $(LEAD1)/validation --split all --hop 64 \
+		--out results/torque_lead/lead1_f8_025_validation
+	$(BIN)/evaluate --model data/exp/lead1c_f8.pt --data $(LEAD1)/unseen --split all --hop 64 \
+		--out results/torque_lead/lead1_f8_025_unseen
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)
