@@ -115,8 +115,10 @@ class Dataset:
         calibration = self.header.get("calibration")
         if not calibration:
             return None
+        from fault_monitor.residuals import is_torque_lead   # here: reading a dataset needs no Pinocchio
+
         lead = calibration.get("torque_lead", 0)
-        if isinstance(lead, bool) or lead not in (0, 1):
+        if not is_torque_lead(lead):
             raise DatasetError(f"{self.root / 'dataset.json'}: calibration torque_lead must be 0 or 1, got {lead!r}")
         return lead
 

@@ -33,7 +33,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.signal import lfilter
 
-from fault_monitor.residuals import DEFAULT_BANDWIDTH, SAMPLE_PERIOD_S, TORQUE_LEADS, WARM_UP_SAMPLES, ResidualConfig
+from fault_monitor.residuals import (DEFAULT_BANDWIDTH, SAMPLE_PERIOD_S, TORQUE_LEADS, WARM_UP_SAMPLES,
+                                     ResidualConfig, is_torque_lead)
 from fault_monitor.robot_model import RobotModel, RobotModelError
 
 FORMAT = "fault_monitor.calibration/1"
@@ -81,7 +82,7 @@ class Calibration:
                       d.get("torque_lead", 0))     # files before the option: 0
         except (KeyError, TypeError, ValueError) as exc:
             raise RobotModelError(f"{where}: unreadable calibration ({exc!r})") from None
-        if isinstance(out.torque_lead, bool) or out.torque_lead not in TORQUE_LEADS:
+        if not is_torque_lead(out.torque_lead):
             raise RobotModelError(f"{where}: calibration torque_lead must be one of {TORQUE_LEADS}, "
                                   f"got {out.torque_lead!r}")
         values = np.concatenate([out.inertial, out.friction, out.armature])

@@ -65,6 +65,11 @@ RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "o
                    "misfit")
 
 
+def is_torque_lead(value: object) -> bool:
+    """Whether a value read from a file is a torque_lead: an int (not a bool, not 1.0) in TORQUE_LEADS."""
+    return type(value) is int and value in TORQUE_LEADS
+
+
 @dataclass(frozen=True)
 class ResidualConfig:
     bandwidth: float = DEFAULT_BANDWIDTH
