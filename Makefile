@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate validation ensemble torque-lead bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation ensemble torque-lead torque-lead-benches bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -86,10 +86,13 @@ compare: $(STAMP) $(COMPARE_GENERALIZATION)/dataset.json
 	$(BIN)/python bench/sweep_window.py --data $(COMPARE_GENERALIZATION) --variant d --windows 512
 	$(BIN)/python bench/offset_evidence.py --generalization-data $(COMPARE_GENERALIZATION)
 
-# Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png).
+# Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png): the recipe, then
+# its class-wise powers (README, "The operating point").
 MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
+CLASS_ALPHA := F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.75 F9=0.25 F10=0.75
 model: $(STAMP) $(GENERALIZATION)
 	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)
+	$(BIN)/python tools/set_operating_point.py --model models/dcnn.pt --class-alpha $(CLASS_ALPHA)
 
 # The ensemble lead (README, "An ensemble of the shipped recipe's seeds"): the shipped model's recipe at
 # seeds 1 and 2, joined with the shipped model, each member and the ensemble scored on the same windows.
@@ -122,8 +125,7 @@ data/exp/lead1c.pt: | $(STAMP) $(LEAD1)/generalization/dataset.json
 	$(BIN)/train --data $(LEAD1)/generalization --out $@ $(MODEL_ARGS)
 torque-lead: $(STAMP) data/exp/lead1c.pt $(LEAD1)/unseen/dataset.json $(LEAD1)/validation/dataset.json
 	cp data/exp/lead1c.pt data/exp/lead1c_cw.pt && cp data/exp/lead1c.json data/exp/lead1c_cw.json
-	$(BIN)/python tools/set_operating_point.py --model data/exp/lead1c_cw.pt \
-		--class-alpha F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.75 F9=0.25 F10=0.75
+	$(BIN)/python tools/set_operating_point.py --model data/exp/lead1c_cw.pt --class-alpha $(CLASS_ALPHA)
 	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/unseen --split all --hop 64 \
 		--out results/torque_lead/lead1_classwise_unseen
 	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/validation --split all --hop 64 \
@@ -137,6 +139,22 @@ torque-lead: $(STAMP) data/exp/lead1c.pt $(LEAD1)/unseen/dataset.json $(LEAD1)/v
 		--out results/torque_lead/lead1_f8_025_validation
 	$(BIN)/evaluate --model data/exp/lead1c_f8.pt --data $(LEAD1)/unseen --split all --hop 64 \
 		--out results/torque_lead/lead1_f8_025_unseen
+	$(MAKE) torque-lead-benches
+
+# Every shipped-model bench on the F8-at-0.25 variant (README, "Timing: which torque drove which motion"),
+# tagged so that the shipped model's figures stay; about 50 min (bench_mismatch is most of it).
+LEAD1_MODEL := data/exp/lead1c_f8.pt
+torque-lead-benches: $(STAMP) $(LEAD1)/unseen/dataset.json $(LEAD1)/generalization/dataset.json $(GENERALIZATION)
+	$(BIN)/evaluate --model $(LEAD1_MODEL) --data $(LEAD1)/unseen --split all --hop 64 --no-commands \
+		--out results/torque_lead/lead1_f8_025_unseen_no_commands
+	$(BIN)/evaluate --model $(LEAD1_MODEL) --data $(LEAD1)/generalization --split test --hop 64 \
+		--out results/torque_lead/lead1_f8_025_test_split
+	$(BIN)/evaluate --data data/generalization --split test --hop 64 --out results/torque_lead/lead0_test_split
+	$(BIN)/python bench/offset_episodes.py --data $(LEAD1)/unseen --models $(LEAD1_MODEL) --alphas 0 0.75 \
+		--classes F2 F6 F8 --tag torque_lead1_f8_025
+	$(BIN)/python bench/bench_no_commands.py --model $(LEAD1_MODEL) --tag torque_lead1_f8_025
+	$(BIN)/python tools/bag_expectations.py --model $(LEAD1_MODEL) --out results/torque_lead/bags_expected_lead1_f8_025.json
+	$(BIN)/python bench/bench_mismatch.py --model $(LEAD1_MODEL) --tag torque_lead1_f8_025
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)

@@ -1,6 +1,7 @@
 """Model mismatch: how the shipped model does when the arm is not its URDF.
 
     .venv/bin/python bench/bench_mismatch.py [--levels 0 0.05 0.1 0.2] [--episodes 60] [--healthy-minutes 10]
+                                             [--model M --tag T]
 
 For each mismatch level m (sim_joint/mismatch.py: link masses, centres of mass and
 inertias, friction, reflected inertia and the payload of the PLANT off by up to m, the
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import print_table, write_results
+from common import add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import CODES
@@ -107,6 +108,7 @@ def main() -> None:
     parser.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.05, 0.1, 0.2])
     parser.add_argument("--episodes", type=int, default=60)
     parser.add_argument("--healthy-minutes", type=float, default=10.0)
+    add_tag_argument(parser)
     args = parser.parse_args()
     model = load_model(args.model)
     model.use_backend(threads=1)
@@ -127,8 +129,9 @@ def main() -> None:
     tolerance = max(tolerant) if tolerant else None
     print_table([{k: r[k] for k in list(r)[:9]} for r in rows])
     print(f"largest mismatch without a healthy false alarm: {tolerance} %")
-    write_results("bench_mismatch", rows, {"model": model.model_id, "episodes_per_level": args.episodes,
-                                           "tolerance_pct": tolerance, "seconds": round(time.perf_counter() - started)})
+    write_results(tagged("bench_mismatch", args.tag), rows,
+                  {"model": model.model_id, "episodes_per_level": args.episodes, "tolerance_pct": tolerance,
+                   "seconds": round(time.perf_counter() - started)})
 
 
 if __name__ == "__main__":

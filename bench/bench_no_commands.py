@@ -1,6 +1,6 @@
 """Without /joint_commands: the sensor-side diagnosis alone, measured online.
 
-    .venv/bin/python bench/bench_no_commands.py [--onsets-per-class 6] [--healthy-minutes 5]
+    .venv/bin/python bench/bench_no_commands.py [--onsets-per-class 6] [--healthy-minutes 5] [--model M --tag T]
 
 Many real bags carry /joint_states only. Then r_a and dSensor are undefined, and the monitor
 classifies the sensor side from the model residual alone (State SENSOR_ONLY). Here every
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import REPO, print_table, write_results
+from common import REPO, add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.labels import FAULTS, FaultKind
 from fault_monitor.model_io import load_model
@@ -80,6 +80,7 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=None)
     parser.add_argument("--onsets-per-class", type=int, default=6)
     parser.add_argument("--healthy-minutes", type=float, default=5.0)
+    add_tag_argument(parser)
     args = parser.parse_args()
     model = load_model(args.model)
     model.use_backend(threads=1)
@@ -116,8 +117,9 @@ def main() -> None:
     print("\nbags/faults_a.mcap without /joint_commands:")
     for note in report.notes:
         print(f"  note: {note}")
-    write_results("bench_no_commands", rows, {"model": model.model_id, "seconds": round(time.perf_counter() - started),
-                                              "faults_a_without_commands": report.labels})
+    write_results(tagged("bench_no_commands", args.tag), rows,
+                  {"model": model.model_id, "seconds": round(time.perf_counter() - started),
+                   "faults_a_without_commands": report.labels})
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -115,6 +116,23 @@ async def foxglove_clients(url: str, count: int) -> list:
     for client in clients:
         await client.subscribe(DEFAULT_TOPICS)
     return clients
+
+
+def add_tag_argument(parser) -> None:
+    """--tag T: results/<name>_T.* instead of results/<name>.* (another model or operating point)."""
+    parser.add_argument("--tag", default="", type=_tag, help="write results/<name>_<tag>.* instead of "
+                        "results/<name>.* (another model or operating point beside the shipped one's figures)")
+
+
+def _tag(value: str) -> str:
+    if value and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", value):
+        raise argparse.ArgumentTypeError(f"{value!r}: letters, digits, '_', '.' and '-' only (a file name part)")
+    return value
+
+
+def tagged(name: str, tag: str) -> str:
+    """Return the results name of a bench run with --tag."""
+    return f"{name}_{tag}" if tag else name
 
 
 def write_results(name: str, rows: list[dict], meta: dict) -> None:

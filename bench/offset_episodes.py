@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import REPO, print_table, write_results
+from common import REPO, add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.dataset import Dataset
 from fault_monitor.evaluate import evaluate, predict
@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hop", type=int, default=64)
     parser.add_argument("--classes", nargs="+", choices=OFFSET_CLASSES, default=["F2"],
                         help="the offset classes whose episodes get a row (default F2)")
+    add_tag_argument(parser)
     args = parser.parse_args(argv)
     if args.hop < 1:
         parser.error("--hop must be >= 1")
@@ -123,8 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         parser.error(f"--data {args.data}: no episode of {' '.join(args.classes)} in it")
     print_table(rows)
-    write_results("offset_episodes", rows, {"data": str(args.data), "hop": args.hop,
-                                            "seconds": round(time.perf_counter() - started)})
+    write_results(tagged("offset_episodes", args.tag), rows,
+                  {"data": str(args.data), "hop": args.hop, "seconds": round(time.perf_counter() - started)})
     return 0
 
 

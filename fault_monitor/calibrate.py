@@ -11,9 +11,10 @@ and fits the link inertial parameters, friction and reflected rotor inertia to t
 URDF and with the identified model: what model error the monitor no longer sees. Run it on
 a minute or more of varied motion; directions the run does not excite keep the URDF's values.
 Each effort sample is paired with the motion it drove as the model's residuals pair them
-(`--torque-lead`, fault_monitor/residuals.py; the file records it and the monitor refuses a
-calibration paired otherwise than its model). The fit with the other pairing is printed too:
-where it is lower on every joint, the arm's stream has the other timing.
+(`--torque-lead`, fault_monitor/residuals.py; by default as `--model`, the shipped model, does;
+the file records it and the monitor refuses a calibration paired otherwise than its model). The
+fit with the other pairing is printed too: where it is lower on every joint, the arm's stream
+has the other timing.
 Exit status 2 when the bag gives no usable stretch.
 """
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from fault_monitor.bag import BagError, open_bag
 from fault_monitor.identification import IdentificationConfig, identify
+from fault_monitor.model_io import ModelLoadError, read_input_spec
 from fault_monitor.output_paths import OutputPathError, prepare_directory, prepare_file
 from fault_monitor.pipeline.decode import decode_joint_states
 from fault_monitor.replay.metadata import resolve_payload
@@ -86,14 +88,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="payload as configured on the controller, kg (default: the bag's metadata, else 0)")
     parser.add_argument("--joints", default=",".join(DEFAULT_JOINTS), help="comma-separated monitored joints")
     parser.add_argument("--joint-map", action="append", default=[], metavar="FROM:=TO")
-    parser.add_argument("--torque-lead", type=int, choices=TORQUE_LEADS, default=0,
-                        help="pair each effort sample with the state this many samples before it, as the model's "
-                        "residuals do (fault_monitor/residuals.py; the shipped model: 0)")
+    parser.add_argument("--model", type=Path, default=None,
+                        help="pair torque and state as this model's residuals do (default: the shipped model)")
+    parser.add_argument("--torque-lead", type=int, choices=TORQUE_LEADS, default=None,
+                        help="pair each effort sample with the state this many samples before it "
+                        "(fault_monitor/residuals.py; default: as --model does)")
     args = parser.parse_args(argv)
     joints = tuple(j for j in args.joints.split(",") if j)
     try:
         # refused before the identification, not after it (it had been a traceback, the work lost)
         prepare_file(args.output, "--output")
+        # the monitor refuses a calibration paired otherwise than its model: pair as the model does
+        lead = args.torque_lead if args.torque_lead is not None else read_input_spec(args.model).residual.torque_lead
         payload = resolve_payload(args.payload, args.bag, True)
         if payload.note:
             print(f"calibrate: {payload.note}", file=sys.stderr)
@@ -103,10 +109,10 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"{args.bag}: no stretch of {MIN_STRETCH} consecutive 1 ms samples of {args.topic} with "
                              f"position, velocity and effort of {', '.join(joints)}")
         segments = [(s[:, 0], s[:, 1], s[:, 2]) for s in stretches]
-        calibration = identify(robot, segments, IdentificationConfig(torque_lead=args.torque_lead),
+        calibration = identify(robot, segments, IdentificationConfig(torque_lead=lead),
                                source=str(args.bag))
-        other = identify(robot, segments, IdentificationConfig(torque_lead=1 - args.torque_lead))
-    except (BagError, RobotModelError, ValueError) as exc:   # OutputPathError is a ValueError
+        other = identify(robot, segments, IdentificationConfig(torque_lead=1 - lead))
+    except (BagError, ModelLoadError, RobotModelError, ValueError) as exc:   # OutputPathError is a ValueError
         print(f"calibrate: {exc}", file=sys.stderr)
         return 2
     try:
@@ -119,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"calibrate: --output {args.output}: cannot write the calibration ({exc.strerror})", file=sys.stderr)
         return 2
     samples = sum(len(s) for s in stretches)
-    print(f"identified from {samples} samples in {len(stretches)} stretch(es) of {args.bag}; wrote {args.output}")
+    print(f"identified from {samples} samples in {len(stretches)} stretch(es) of {args.bag} with --torque-lead "
+          f"{lead}; wrote {args.output}")
     print("joint            residual rms with the URDF -> identified (N m, filtered)")
     for name, before, after in zip(joints, calibration.rms_nominal, calibration.rms_identified):
         print(f"{name:16s} {before:8.4f} -> {after:8.4f}")

@@ -22,12 +22,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fault_monitor import processes
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.resources import share_path
 from fault_monitor.ros.env import claim_domain_id, localhost_env, release_domain_id
 from fault_monitor.scoring import Scorer
+
+if TYPE_CHECKING:
+    from sim_joint.schedule import ScheduledFault   # pinocchio: only once the arguments are read
 
 SCHEDULE = "config/demo_schedule.yaml"
 REFRESH_S = 0.5
@@ -200,17 +204,17 @@ def run_demo(duration: float, schedule: Path, model: str | None, log_dir: Path) 
     return code
 
 
-def run_offline(duration: float, schedule: Path, model: str | None, log_dir: Path) -> int:
-    """Run the demo's simulation (sim_joint's default parameters, this schedule) as a bag, replayed offline."""
+def run_offline(duration: float, schedule: Path, events: tuple[ScheduledFault, ...], model: str | None,
+                log_dir: Path) -> int:
+    """Run the demo's simulation (sim_joint's default parameters, the schedule's events) as a bag, replayed offline."""
     from fault_monitor.generate_bags import write_scenario_bag
     from fault_monitor.model_io import default_model_path, load_model
     from fault_monitor.replay import ReplayOptions, replay_offline
     from fault_monitor.scenarios import Scenario
-    from sim_joint.schedule import load_schedule
     from sim_joint.trajectory import SineTrajectory
 
     seconds = duration + 1.0   # as the live demo runs sim_joint
-    events = tuple(e for e in load_schedule(schedule) if e.time_s < seconds)
+    events = tuple(e for e in events if e.time_s < seconds)
     scenario = Scenario("demo", str(schedule), "the demo's schedule, offline", seconds, 0, 0.0, 1.0, SineTrajectory(),
                         events)
     bag = log_dir / "demo.mcap"
@@ -265,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--schedule {schedule}: no such file")
     from sim_joint.schedule import ScheduleError, load_schedule   # pinocchio: only once the arguments are read
     try:
-        load_schedule(schedule)   # sim_joint would refuse it, but only after the monitor had started
+        events = tuple(load_schedule(schedule))   # sim_joint would refuse it, but only after the monitor had started
     except ScheduleError as exc:
         parser.error(f"--schedule {exc}")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="fault_monitor_demo_"))
@@ -274,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     except OutputPathError as exc:
         parser.error(str(exc))
     if args.offline:
-        return run_offline(args.duration, schedule, args.model, log_dir)
+        return run_offline(args.duration, schedule, events, args.model, log_dir)
     return run_demo(args.duration, schedule, args.model, log_dir)
 
 

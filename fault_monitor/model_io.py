@@ -215,6 +215,13 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
     return spec, observability, log_prior_of(meta.get("operating_point"), meta_path)
 
 
+def read_input_spec(path: str | Path | None = None) -> InputSpec:
+    """Return the input a model file expects, from its metadata alone (no weights read, no torch imported)."""
+    path = Path(path) if path is not None else default_model_path()
+    meta = _read_metadata(path)
+    return check_metadata(meta, metadata_path(path))[0]
+
+
 CLASS_ALPHA_KEYS = ("class_alpha", "class_alpha_chosen_by")   # a class-wise operating point's own keys
 
 

@@ -10,7 +10,8 @@ from conftest import executable
 from model_fixtures import write_untrained_model
 
 from fault_monitor.bag.samples import write_ros1
-from fault_monitor.identification import Calibration, IdentificationConfig, calibrated, identify
+from fault_monitor.identification import Calibration, IdentificationConfig, calibrated, check_pairing, identify
+from fault_monitor.model_io import read_input_spec
 from fault_monitor.residuals import ResidualFilter
 from fault_monitor.robot_model import RobotModelError, RobotParameters, build_robot_model
 from sim_joint.messages import joint_state
@@ -123,9 +124,11 @@ def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_en
                 for k, stamp in enumerate(stamps)]
     bag = write_ros1(tmp_path / "healthy.bag", messages)   # any format replay reads
     out = tmp_path / "arm.json"
-    result = subprocess.run([executable("calibrate"), str(bag), "-o", str(out), "--payload", str(PAYLOAD)],
-                            capture_output=True, text=True, timeout=300)
+    model = write_untrained_model(tmp_path / "m.pt")   # its residuals pair as read (torque_lead 0)
+    result = subprocess.run([executable("calibrate"), str(bag), "-o", str(out), "--payload", str(PAYLOAD),
+                             "--model", str(model)], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
+    assert "with --torque-lead 0;" in result.stdout and json.loads(out.read_text())["torque_lead"] == 0
     assert "upperArm_joint" in result.stdout and json.loads(out.read_text())["samples"] == len(y)
     # the simulator's effort leads its state by a sample (residuals.py): the other pairing fits it better
     other = result.stdout.split("identified residual rms with --torque-lead 1:")[1].split("N m")[0]
@@ -133,7 +136,6 @@ def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_en
     assert sum(map(float, other.split())) < 0.95 * sum(as_read), (other, as_read)
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
-    model = write_untrained_model(tmp_path / "m.pt")
     refused = subprocess.run([executable("monitor"), "--ros-args", "-p", f"model_path:={model}", "-p",
                               f"calibration:={bad}"], env=ros_env, capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "not a fault_monitor calibration" in refused.stderr
@@ -146,6 +148,27 @@ def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_en
     assert refused.returncode == 2 and "identified with torque_lead 1, the model pairs torque and state with " \
         "torque_lead 0" in refused.stderr, refused.stderr
     assert "Traceback" not in refused.stderr
+
+
+def test_calibrate_pairs_as_the_shipped_model_unless_told(tmp_path, capsys):
+    """A calibration made with calibrate's defaults is one the monitor's default model accepts."""
+    from fault_monitor.calibrate import main
+    y, yd, tau = run(0.1, 401, 2.0)
+    stamps = [10 ** 9 + k * 10 ** 6 for k in range(len(y))]
+    messages = [("/joint_states", joint_state(list(JOINT_NAMES), s, y[k], yd[k], tau[k]), s)
+                for k, s in enumerate(stamps)]
+    bag = write_ros1(tmp_path / "healthy.bag", messages)
+    shipped = read_input_spec().residual
+    assert main([str(bag), "-o", str(tmp_path / "default.json"), "--payload", str(PAYLOAD)]) == 0
+    check_pairing(Calibration.load(tmp_path / "default.json"), shipped)       # accepted: no RobotModelError
+    assert main([str(bag), "-o", str(tmp_path / "told.json"), "--payload", str(PAYLOAD),
+                 "--torque-lead", str(1 - shipped.torque_lead)]) == 0
+    assert Calibration.load(tmp_path / "told.json").torque_lead == 1 - shipped.torque_lead
+    capsys.readouterr()
+    (tmp_path / "bad.pt").write_bytes(b"")
+    assert main([str(bag), "-o", str(tmp_path / "x.json"), "--model", str(tmp_path / "bad.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.json: metadata file not found" in err and "Traceback" not in err, err
 
 
 def test_calibrate_says_what_is_missing(tmp_path):

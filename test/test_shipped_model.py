@@ -170,6 +170,7 @@ def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, offs
     (["--data", "{unseen}", "--models", "{tmp}/none.pt"], "none.pt: model file not found"),
     (["--hop", "0"], "--hop must be >= 1"),
     (["--alphas", "0", "nan"], "--alphas must lie in [0, 4], got nan"),
+    (["--tag", "../elsewhere"], "letters, digits, '_', '.' and '-' only"),   # a results file name, not a path
 ])
 def test_offset_episodes_refuses_bad_input_by_name(tmp_path, capsys, unseen, offset_episodes, args, expected):
     with pytest.raises(SystemExit) as exit_info:

@@ -98,6 +98,19 @@ def test_the_latch_clears_on_another_fault_and_on_request():
     assert not feed(t2, ["F10"], SHOULDER, start=3)[-1].latched
 
 
+def test_an_offset_claimed_without_an_onset_step_is_not_latched():
+    """A healthy wrist3 read as F2 for a few windows (bench_mismatch, 5 %) stayed F2 for good through the latch."""
+    t = Tracker(1, debounce=3, confidence_threshold=0.6)
+    d = feed(t, ["F2", "F2", "F2"], SHOULDER)                       # no jump: the windows' word alone
+    assert d[-1].label is get_label("F2") and not d[-1].latched
+    d = feed(t, ["F10"] * 3, SHOULDER, start=3)
+    assert d[-1].label is get_label("F10") and not d[-1].latched     # the windows took it back
+    stepped = Tracker(1, debounce=3, confidence_threshold=0.6)        # the same windows after a step: an onset
+    feed(stepped, ["F10"], SHOULDER, jump=JUMP)
+    d = feed(stepped, ["F2", "F2", "F2"], SHOULDER, start=1)
+    assert d[-1].label is get_label("F2") and d[-1].latched
+
+
 def test_a_visible_offset_is_not_latched():
     t = Tracker(1, debounce=3, confidence_threshold=0.6)
     d = feed(t, ["F2", "F2", "F2"], VISIBLE, jump=JUMP)

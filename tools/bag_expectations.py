@@ -1,6 +1,6 @@
 """Replay every shipped bag with the shipped model and write bags/expected.json.
 
-    .venv/bin/python tools/bag_expectations.py
+    .venv/bin/python tools/bag_expectations.py [--model other.pt --out other.json]
 
 Whatever model is shipped (models/dcnn.pt): its id, input and window are recorded with the
 figures, and test/test_bags_replay.py replays the bags in CI and fails when the monitor
@@ -14,10 +14,11 @@ of `replay bags/<bag>` sees.
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
-from fault_monitor.model_io import LoadedModel, describe_operating_point, load_model
+from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model
 from fault_monitor.replay import ReplayOptions, replay_offline
 from fault_monitor.resources import SOURCE_ROOT as REPO
 
@@ -39,10 +40,18 @@ def expectations(path: Path, model: LoadedModel) -> dict:
                        for e in score.events]}
 
 
-def main() -> None:
-    model = load_model()
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", type=Path, default=None, help="another model (default: the shipped one)")
+    parser.add_argument("--out", type=Path, default=REPO / "bags" / "expected.json",
+                        help="where to write (default bags/expected.json, what test_bags_replay checks)")
+    args = parser.parse_args(argv)
+    try:
+        model = load_model(args.model)
+    except ModelLoadError as exc:
+        parser.error(f"--model: {exc}")
     out = {p.name: expectations(p, model) for p in sorted((REPO / "bags").glob("*.mcap"))}
-    (REPO / "bags" / "expected.json").write_text(json.dumps(out, indent=2) + "\n")
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
     for name, r in out.items():
         detected = sum(e["detected"] for e in r["events"])
         accuracy = f"{100 * r['accuracy']:.1f} %" if r["accuracy"] is not None else "-"

@@ -25,6 +25,15 @@ def operating_point_line(meta: dict) -> str:
     return line
 
 
+def reproduce_operating_point(meta: dict) -> list[str]:
+    """Return the line `make model` runs after training when the model has class-wise powers."""
+    point = meta.get("operating_point") or {}
+    if point.get("class_alpha") is None:
+        return []
+    powers = " ".join(f"{label.split()[0]}={alpha:g}" for label, alpha in zip(meta["labels"], point["class_alpha"]))
+    return [f"                    # then tools/set_operating_point.py --model models/dcnn.pt --class-alpha {powers}"]
+
+
 def card(meta: dict, evaluation: dict | None, extra: str) -> str:
     t = meta["training"]
     d = meta["dataset"]
@@ -39,6 +48,7 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         "## Reproduce",
         "",
         "    make model      # " + meta.get("command", "train ..."),
+        *reproduce_operating_point(meta),
         "",
         "## Data and protocol",
         "",

@@ -7,8 +7,10 @@ The offset latch. Where a sensor offset leaves no trace once its onset has passe
 (observability.py: shoulder_joint always, wrist3_joint, wrist2_joint and wrist1_joint with
 little payload), the classifier sees it only while the onset (a position jump no velocity
 explains) is inside its window, and says its invisible twin afterwards (F10 for F2, F6 for
-F8). When the label becomes F2 or F8 on a joint whose offset is hidden, the tracker latches
-it: while the windows say the twin, the label stays. The latch clears
+F8). When the label becomes F2 or F8 on a joint whose offset is hidden, and that joint's
+reading stepped (a jump up to JUMP_MEMORY_NS before the label's first window: the onset), the
+tracker latches it: while the windows say the twin, the label stays. Without the step the
+label is the windows' word alone and follows them back. The latch clears
   - when a position jump of the opposite sign and similar size (0.5x..2x) arrives: the
     offset went away (a recalibration, a reconnect);
   - when the windows confidently agree on a label that is neither the latched one nor its
@@ -268,6 +270,9 @@ class Tracker:
             return
         if track.malfunction_ns is not None and stamp_ns - track.malfunction_ns <= RECOVERY_NS:
             return   # the jump is a frozen encoder catching up with the joint (it recovered), not an onset
+        if not any(at >= track.evidence_since_ns - JUMP_MEMORY_NS for at in track.jumps_ns):
+            return   # no onset step: the windows' word alone, which they may take back (bench_mismatch: a
+            #          healthy wrist3 read as F2 for 10 hops, then latched for good)
         if hidden[5]:   # the offset will be invisible once its onset leaves the window
             track.latched, track.latched_jump = label, track.last_jump
 
