@@ -251,7 +251,10 @@ def test_decimation_thins_joint_streams_alike_and_never_touches_labels(stack):
     buckets = [stamp // 10_000_000 for stamp in thinned["/joint_states"]]
     assert len(set(buckets)) == len(buckets), "two /joint_states in one 10 ms bucket at decimate_hz 100"
     assert 10 <= rate <= 105, f"{rate:.0f} /joint_states per second of sensor time at decimate_hz 100"
-    assert len(full["/joint_states"]) > 5 * len(thinned["/joint_states"])
+    # the client without decimation gets samples closer than 10 ms (a count against the thinned one compared how
+    # much each best-effort stream dropped: 1 000 against 291 in 4 s with four busy loops beside the test)
+    full_buckets = [stamp // 10_000_000 for stamp in full["/joint_states"]]
+    assert len(set(full_buckets)) < len(full_buckets), "the undecimated client got one /joint_states per 10 ms at most"
     # the same samples survive on both streams, so reference - sensor can still be formed
     common = set(thinned["/joint_states"]) & set(thinned["/joint_commands"])
     assert len(common) >= 0.5 * len(thinned["/joint_states"])   # best-effort: either stream may drop

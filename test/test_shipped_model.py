@@ -23,8 +23,11 @@ UNSEEN_SEED = 20261212  # never used to generate training data (the shipped mode
 UNSEEN_EPISODES = 30
 
 # Measured with the shipped model at its class-wise operating point on these 30 episodes
-# (observable balanced 98.4 %, set accuracy 98.8 % at a mean set size 1.20, balanced 86.4 %,
-# healthy windows 95.5 % F10; with F8 at 0.25 too, the previous release: 98.0 / 98.4 / 85.7 /
+# (`generate_dataset --protocol generalization --episodes 30 --seed 20261212 --no-calibration
+# --out D`, then `evaluate --data D --split all --hop 128`, 2026-12-24: observable balanced
+# 98.44 %, set accuracy 98.81 % at a mean set size 1.20, balanced 86.44 %, healthy windows
+# 95.5 % F10; the torque-pairing lead, not shipped: 97.45 / 98.35 / 85.79 / 96.8 %; with F8 at
+# 0.25 too, the previous release: 98.0 / 98.4 / 85.7 /
 # 95.5 %; at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the test guards against
 # a regression below them, less a margin of 2-3 points (another backend or BLAS can move the
 # windows at a class boundary). The healthy windows called a
