@@ -14,7 +14,7 @@ import json
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, load_script
 
 from fault_monitor.model_io import describe_operating_point, load_model
 from fault_monitor.replay import ReplayOptions, replay_offline
@@ -57,3 +57,13 @@ def test_bag_replays_as_expected(bag, model):
 def test_the_healthy_soak_raises_no_alarm():
     assert EXPECTED["healthy_soak.mcap"]["false_alarms"] == 0
     assert EXPECTED["healthy_soak.mcap"]["accuracy"] >= 0.99
+
+
+def test_bag_expectations_refuses_a_model_it_cannot_read_before_writing(tmp_path, capsys):
+    tool = load_script(REPO / "tools" / "bag_expectations.py")
+    out = tmp_path / "expected.json"
+    with pytest.raises(SystemExit) as exit_info:
+        tool.main(["--model", str(tmp_path / "none.pt"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "--model" in err and "none.pt: model file not found" in err, err
+    assert not out.exists() and "Traceback" not in err

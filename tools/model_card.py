@@ -11,6 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
+from fault_monitor.labels import CODES
 from fault_monitor.metrics import confusion_table, hidden_share_table, per_class_table, script_lines
 from fault_monitor.model_io import describe_operating_point
 from fault_monitor.resources import SOURCE_ROOT as REPO
@@ -30,7 +31,7 @@ def reproduce_operating_point(meta: dict) -> list[str]:
     point = meta.get("operating_point") or {}
     if point.get("class_alpha") is None:
         return []
-    powers = " ".join(f"{label.split()[0]}={alpha:g}" for label, alpha in zip(meta["labels"], point["class_alpha"]))
+    powers = " ".join(f"{code}={alpha:g}" for code, alpha in zip(CODES, point["class_alpha"]))
     return [f"                    # then tools/set_operating_point.py --model models/dcnn.pt --class-alpha {powers}"]
 
 
