@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate validation ensemble torque-lead torque-lead-benches bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation ensemble torque-lead torque-lead-benches data-scale bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -155,6 +155,34 @@ torque-lead-benches: $(STAMP) $(LEAD1)/unseen/dataset.json $(LEAD1)/generalizati
 	$(BIN)/python bench/bench_no_commands.py --model $(LEAD1_MODEL) --tag torque_lead1_f8_025
 	$(BIN)/python tools/bag_expectations.py --model $(LEAD1_MODEL) --out results/torque_lead/bags_expected_lead1_f8_025.json
 	$(BIN)/python bench/bench_mismatch.py --model $(LEAD1_MODEL) --tag torque_lead1_f8_025
+
+# The data-scale lead (README, "Twice the episodes"): the shipped recipe and class-wise powers, unchanged, on
+# 1 600 episodes of a seed of their own (47 min to generate on 2 cores, 14 min to train), scored on the same
+# unseen and validation episodes, then F8 at 0.25 and 0.5 for the trade against F6, then the online, mismatch and
+# no-command benches, tagged. About 2 h 10 min in all.
+SCALE := data/generalization_1600
+SCALE_MODEL := data/exp/d1600_cw.pt
+$(SCALE)/dataset.json: | $(STAMP)
+	$(BIN)/generate_dataset --protocol generalization --episodes 1600 --seed 2 --mismatch 0.1 --out $(SCALE)
+data/exp/d1600.pt: | $(STAMP) $(SCALE)/dataset.json
+	$(BIN)/train --data $(SCALE) --out $@ $(MODEL_ARGS)
+data-scale: $(STAMP) data/exp/d1600.pt $(UNSEEN) $(VALIDATION)
+	cp data/exp/d1600.pt $(SCALE_MODEL) && cp data/exp/d1600.json $(SCALE_MODEL:.pt=.json)
+	$(BIN)/python tools/set_operating_point.py --model $(SCALE_MODEL) --class-alpha $(CLASS_ALPHA)
+	$(BIN)/evaluate --model $(SCALE_MODEL) --data data/unseen --split all --hop 64 \
+		--out results/data_scale/d1600_classwise_unseen
+	$(BIN)/evaluate --model $(SCALE_MODEL) --data data/validation --split all --hop 64 \
+		--out results/data_scale/d1600_classwise_validation
+	for f8 in 0.25 0.5; do \
+		cp data/exp/d1600.pt data/exp/d1600_f8_$$f8.pt && cp data/exp/d1600.json data/exp/d1600_f8_$$f8.json && \
+		$(BIN)/python tools/set_operating_point.py --model data/exp/d1600_f8_$$f8.pt \
+			--class-alpha $(filter-out F8=%,$(CLASS_ALPHA)) F8=$$f8 && \
+		for set in unseen validation; do $(BIN)/evaluate --model data/exp/d1600_f8_$$f8.pt --data data/$$set \
+			--split all --hop 64 --out results/data_scale/d1600_f8_$${f8}_$$set || exit 1; done || exit 1; \
+	done
+	$(BIN)/python bench/bench_monitor.py --skip-live --model $(SCALE_MODEL) --tag data1600
+	$(BIN)/python bench/bench_mismatch.py --model $(SCALE_MODEL) --tag data1600
+	$(BIN)/python bench/bench_no_commands.py --model $(SCALE_MODEL) --tag data1600
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)
