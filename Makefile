@@ -156,33 +156,28 @@ torque-lead-benches: $(STAMP) $(LEAD1)/unseen/dataset.json $(LEAD1)/generalizati
 	$(BIN)/python tools/bag_expectations.py --model $(LEAD1_MODEL) --out results/torque_lead/bags_expected_lead1_f8_025.json
 	$(BIN)/python bench/bench_mismatch.py --model $(LEAD1_MODEL) --tag torque_lead1_f8_025
 
-# The data-scale lead (README, "Twice the episodes"): the shipped recipe and class-wise powers, unchanged, on
-# 1 600 episodes of a seed of their own (47 min to generate on 2 cores, 14 min to train), scored on the same
-# unseen and validation episodes, then F8 at 0.25 and 0.5 for the trade against F6, then the online, mismatch and
-# no-command benches, tagged. About 2 h 10 min in all.
+# The data-scale lead (README, "Twice the episodes"): the shipped recipe on 1 600 episodes of a seed of their own
+# (25 min to generate on 2 cores, 7 min to train), scored on the same unseen and validation episodes at the
+# shipped class-wise powers, then with F8 at 0.25 and 0.5 (the trade against F6) and F2 at 0.5 and 0.75 (the
+# healthy arm's F2 claims), the online bench on the class-wise and the F2 0.5 copies, and the mismatch and
+# no-command benches on the F2 0.5 copy, tagged. About 1 h 15 min in all.
 SCALE := data/generalization_1600
-SCALE_MODEL := data/exp/d1600_cw.pt
 $(SCALE)/dataset.json: | $(STAMP)
 	$(BIN)/generate_dataset --protocol generalization --episodes 1600 --seed 2 --mismatch 0.1 --out $(SCALE)
 data/exp/d1600.pt: | $(STAMP) $(SCALE)/dataset.json
 	$(BIN)/train --data $(SCALE) --out $@ $(MODEL_ARGS)
 data-scale: $(STAMP) data/exp/d1600.pt $(UNSEEN) $(VALIDATION)
-	cp data/exp/d1600.pt $(SCALE_MODEL) && cp data/exp/d1600.json $(SCALE_MODEL:.pt=.json)
-	$(BIN)/python tools/set_operating_point.py --model $(SCALE_MODEL) --class-alpha $(CLASS_ALPHA)
-	$(BIN)/evaluate --model $(SCALE_MODEL) --data data/unseen --split all --hop 64 \
-		--out results/data_scale/d1600_classwise_unseen
-	$(BIN)/evaluate --model $(SCALE_MODEL) --data data/validation --split all --hop 64 \
-		--out results/data_scale/d1600_classwise_validation
-	for f8 in 0.25 0.5; do \
-		cp data/exp/d1600.pt data/exp/d1600_f8_$$f8.pt && cp data/exp/d1600.json data/exp/d1600_f8_$$f8.json && \
-		$(BIN)/python tools/set_operating_point.py --model data/exp/d1600_f8_$$f8.pt \
-			--class-alpha $(filter-out F8=%,$(CLASS_ALPHA)) F8=$$f8 && \
-		for set in unseen validation; do $(BIN)/evaluate --model data/exp/d1600_f8_$$f8.pt --data data/$$set \
-			--split all --hop 64 --out results/data_scale/d1600_f8_$${f8}_$$set || exit 1; done || exit 1; \
+	for variant in cw: f8_0.25:F8=0.25 f8_0.5:F8=0.5 f2_0.5:F2=0.5 f2_0.75:F2=0.75; do \
+		name=$${variant%%:*}; change=$${variant#*:}; copy=data/exp/d1600_$$name.pt; \
+		cp data/exp/d1600.pt $$copy && cp data/exp/d1600.json $${copy%.pt}.json && \
+		$(BIN)/python tools/set_operating_point.py --model $$copy --class-alpha $(CLASS_ALPHA) $$change && \
+		for set in unseen validation; do $(BIN)/evaluate --model $$copy --data data/$$set --split all --hop 64 \
+			--out results/data_scale/d1600_$${name}_$$set || exit 1; done || exit 1; \
 	done
-	$(BIN)/python bench/bench_monitor.py --skip-live --model $(SCALE_MODEL) --tag data1600
-	$(BIN)/python bench/bench_mismatch.py --model $(SCALE_MODEL) --tag data1600
-	$(BIN)/python bench/bench_no_commands.py --model $(SCALE_MODEL) --tag data1600
+	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/d1600_cw.pt --tag data1600
+	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/d1600_f2_0.5.pt --tag data1600_f2_05
+	$(BIN)/python bench/bench_mismatch.py --model data/exp/d1600_f2_0.5.pt --tag data1600_f2_05
+	$(BIN)/python bench/bench_no_commands.py --model data/exp/d1600_f2_0.5.pt --tag data1600_f2_05
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)

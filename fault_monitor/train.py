@@ -33,7 +33,7 @@ from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.output_paths import prepare_file
 from fault_monitor.residuals import TORQUE_LEADS, WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.sensor_estimator import EstimatorConfig
-from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation
+from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation, seeded_network
 from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
 
 DEFAULT_WINDOW = 512
@@ -108,7 +108,7 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     train, val = windows.of_split("train"), windows.of_split("val")
     if not len(train) or not len(val):
         raise DatasetError(f"{data}: needs training and validation windows (have {len(train)} and {len(val)})")
-    model = DCNN(window, spec.channels, NUM_CLASSES)
+    model = seeded_network(lambda: DCNN(window, spec.channels, NUM_CLASSES), config.seed)
     centre, scale = normalisation(train, seed=config.seed)
     model.set_normalisation(torch.from_numpy(centre), torch.from_numpy(scale))
     history = fit(model, train, val, config)

@@ -15,6 +15,7 @@ import math
 import random
 import time
 from dataclasses import asdict, dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
@@ -80,6 +81,16 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
+
+
+def seeded_network(build: Callable[[], nn.Module], seed: int) -> nn.Module:
+    """Build an untrained network whose initial weights are drawn from `seed`.
+
+    torch seeds its generator at random in every process, so a network built before `fit` seeds it
+    would start from different weights on every run of the same command.
+    """
+    seed_everything(seed)
+    return build()
 
 
 def balanced_epoch(labels: np.ndarray, max_per_class: int, rng: np.random.Generator) -> np.ndarray:

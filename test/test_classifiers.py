@@ -108,3 +108,23 @@ def test_dcnn_block_output_shapes_for_each_window(window):
     assert shapes == [(2, 8, window // 8), (2, 16, window // 16), (2, 32, window // 32),
                       (2, 64, window // 64), (2, 128, window // 128), (2, 128, window // 256)]
     assert DCNN(window).feature_size == 128 * (window // 256)
+
+
+def test_the_same_training_command_gives_the_same_network(tiny_dataset, tmp_path):
+    """`train` with the same data and seed twice: one network (torch seeds its own generator at random per process).
+
+    The shipped recipe built the DCNN before `fit` seeded torch, so its initial weights were drawn from that
+    unseeded generator: three runs of one `train` command on the 1 600 episodes gave three networks (README,
+    "Twice the episodes"). Two runs in one process reproduce it: the second drew its weights where the first
+    run's training had left the generator.
+    """
+    from fault_monitor.train import train_dcnn
+
+    config = replace(TWO_EPOCHS, epochs=1)
+    # one file name: torch.save writes it into the archive, and the model id is the file's hash
+    first = train_dcnn(tiny_dataset.root, tmp_path / "a" / "m.pt", window=WINDOW, hop=8, config=config)
+    second = train_dcnn(tiny_dataset.root, tmp_path / "b" / "m.pt", window=WINDOW, hop=8, config=config)
+    assert first["model_id"] == second["model_id"]
+    other_seed = train_dcnn(tiny_dataset.root, tmp_path / "c" / "m.pt", window=WINDOW, hop=8,
+                            config=replace(config, seed=1))
+    assert other_seed["model_id"] != first["model_id"]

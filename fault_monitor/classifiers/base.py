@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from fault_monitor.labels import NUM_CLASSES
-from fault_monitor.training import TrainConfig, fit, normalisation
+from fault_monitor.training import TrainConfig, fit, normalisation, seeded_network
 from fault_monitor.windows import WindowSet
 
 
@@ -113,8 +113,7 @@ class TorchWindowClassifier(WindowClassifier):
 
     def fit(self, train: WindowSet, val: WindowSet, seed: int) -> dict:
         config = replace(self.config, seed=seed)
-        torch.manual_seed(seed)  # the initial weights depend on the seed too, not only the epochs' order
-        self.module = self.build(train.channels, train.window)
+        self.module = seeded_network(lambda: self.build(train.channels, train.window), seed)
         centre, scale = normalisation(train, seed=seed)
         self.module.set_normalisation(centre, scale)
         history = fit(self.module, train, val, config)
