@@ -29,7 +29,7 @@ from fault_monitor.dataset import Dataset
 from fault_monitor.labels import NUM_CLASSES
 from fault_monitor.model_input import spec_from_metadata
 from fault_monitor.observability import ObservabilityConfig
-from fault_monitor.training import TrainConfig, fit, normalisation, predict_logits, seeded_network
+from fault_monitor.training import TrainConfig, fit, predict_logits, untrained_network
 from fault_monitor.windows import build_windows
 
 
@@ -57,9 +57,7 @@ def main() -> int:
     build_s = time.perf_counter() - started
 
     started = time.perf_counter()
-    model = seeded_network(lambda: DCNN(shipped["window"], train.channels, NUM_CLASSES), config.seed)
-    centre, scale = normalisation(train, seed=config.seed)
-    model.set_normalisation(torch.from_numpy(centre), torch.from_numpy(scale))
+    model = untrained_network(lambda: DCNN(shipped["window"], train.channels, NUM_CLASSES), train, config.seed)
     stats_s = time.perf_counter() - started
 
     history = fit(model, train, val, config)

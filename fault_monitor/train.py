@@ -20,7 +20,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.dataset import Dataset, DatasetError
@@ -33,7 +32,7 @@ from fault_monitor.observability import ObservabilityConfig
 from fault_monitor.output_paths import prepare_file
 from fault_monitor.residuals import TORQUE_LEADS, WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.sensor_estimator import EstimatorConfig
-from fault_monitor.training import TrainConfig, TrainConfigError, fit, normalisation, seeded_network
+from fault_monitor.training import TrainConfig, TrainConfigError, fit, untrained_network
 from fault_monitor.windows import SIGNAL, build_windows, episode_robot, episode_signals
 
 DEFAULT_WINDOW = 512
@@ -108,9 +107,7 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     train, val = windows.of_split("train"), windows.of_split("val")
     if not len(train) or not len(val):
         raise DatasetError(f"{data}: needs training and validation windows (have {len(train)} and {len(val)})")
-    model = seeded_network(lambda: DCNN(window, spec.channels, NUM_CLASSES), config.seed)
-    centre, scale = normalisation(train, seed=config.seed)
-    model.set_normalisation(torch.from_numpy(centre), torch.from_numpy(scale))
+    model = untrained_network(lambda: DCNN(window, spec.channels, NUM_CLASSES), train, config.seed)
     history = fit(model, train, val, config)
     return describe_and_save(model, dataset, windows, history, config, hop, out, command)
 

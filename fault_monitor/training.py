@@ -83,14 +83,18 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def seeded_network(build: Callable[[], nn.Module], seed: int) -> nn.Module:
-    """Build an untrained network whose initial weights are drawn from `seed`.
+def untrained_network(build: Callable[[], nn.Module], train: WindowSet, seed: int) -> nn.Module:
+    """Build a network whose initial weights are drawn from `seed`, normalised by the training split.
 
     torch seeds its generator at random in every process, so a network built before `fit` seeds it
-    would start from different weights on every run of the same command.
+    would start from different weights on every run of the same command. `build()` returns a module
+    with `set_normalisation(centre, scale)` (DCNN, or classifiers.base.Conditioned).
     """
     seed_everything(seed)
-    return build()
+    network = build()
+    centre, scale = normalisation(train, seed=seed)
+    network.set_normalisation(centre, scale)
+    return network
 
 
 def balanced_epoch(labels: np.ndarray, max_per_class: int, rng: np.random.Generator) -> np.ndarray:

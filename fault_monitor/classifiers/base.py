@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from fault_monitor.labels import NUM_CLASSES
-from fault_monitor.training import TrainConfig, fit, normalisation, seeded_network
+from fault_monitor.training import TrainConfig, fit, untrained_network
 from fault_monitor.windows import WindowSet
 
 
@@ -113,9 +113,7 @@ class TorchWindowClassifier(WindowClassifier):
 
     def fit(self, train: WindowSet, val: WindowSet, seed: int) -> dict:
         config = replace(self.config, seed=seed)
-        self.module = seeded_network(lambda: self.build(train.channels, train.window), seed)
-        centre, scale = normalisation(train, seed=seed)
-        self.module.set_normalisation(centre, scale)
+        self.module = untrained_network(lambda: self.build(train.channels, train.window), train, seed)
         history = fit(self.module, train, val, config)
         self.module.eval()
         return {"seconds": history.seconds, "epochs_run": len(history.epochs), "best_epoch": history.best_epoch,
