@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate validation ensemble torque-lead torque-lead-benches data-scale bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation ensemble ensemble-1600 torque-lead torque-lead-benches data-scale bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -178,6 +178,41 @@ data-scale: $(STAMP) data/exp/d1600.pt $(UNSEEN) $(VALIDATION)
 	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/d1600_f2_0.5.pt --tag data1600_f2_05
 	$(BIN)/python bench/bench_mismatch.py --model data/exp/d1600_f2_0.5.pt --tag data1600_f2_05
 	$(BIN)/python bench/bench_no_commands.py --model data/exp/d1600_f2_0.5.pt --tag data1600_f2_05
+
+# The seeded ensemble lead (README, "Three seeds of the 1 600 episodes"): the data-scale recipe at seeds 0, 1 and 2
+# (seed 0: data-scale's network), joined, given the shipped class-wise powers, scored on the same unseen and
+# validation episodes beside each member (bench_ensemble; seed 0's class-wise copy first, whose powers every row
+# uses) and online; then F8 at 0.5 and 0.25 on validation, the 0.25 copy online (chosen there), on the unseen
+# episodes and in the mismatch and no-command benches. About 1 h 20 min once data-scale's network exists
+# (8-12 min per member; bench_mismatch is 40 min of it).
+SEEDS1600 := data/exp/seeds1600
+$(SEEDS1600)/d1600_s%.pt: | $(STAMP) $(SCALE)/dataset.json
+	$(BIN)/train --data $(SCALE) --out $@ $(filter-out --seed 0,$(MODEL_ARGS)) --seed $*
+# Seed 0 is data-scale's network, copied: the model id hashes the file torch.save wrote, which names its stem.
+$(SEEDS1600)/d1600_s0.pt: | data/exp/d1600.pt
+	mkdir -p $(SEEDS1600) && cp data/exp/d1600.pt $@ && cp data/exp/d1600.json $(@:.pt=.json)
+$(SEEDS1600)/ens3.pt: $(SEEDS1600)/d1600_s0.pt $(SEEDS1600)/d1600_s1.pt $(SEEDS1600)/d1600_s2.pt
+	$(BIN)/python tools/ensemble_models.py --members $^ --out $@
+	$(BIN)/python tools/set_operating_point.py --model $@ --class-alpha $(CLASS_ALPHA)
+ensemble-1600: $(STAMP) $(SEEDS1600)/ens3.pt $(UNSEEN) $(VALIDATION)
+	cp $(SEEDS1600)/d1600_s0.pt $(SEEDS1600)/d1600_s0_cw.pt && cp $(SEEDS1600)/d1600_s0.json $(SEEDS1600)/d1600_s0_cw.json
+	$(BIN)/python tools/set_operating_point.py --model $(SEEDS1600)/d1600_s0_cw.pt --class-alpha $(CLASS_ALPHA)
+	$(BIN)/python bench/bench_ensemble.py --members $(SEEDS1600)/d1600_s0_cw.pt $(SEEDS1600)/d1600_s1.pt \
+		$(SEEDS1600)/d1600_s2.pt --data data/unseen data/validation --tag seeds1600
+	for set in unseen validation; do $(BIN)/evaluate --model $(SEEDS1600)/ens3.pt --data data/$$set --split all \
+		--hop 64 --out results/ensemble_1600/ens3_$$set || exit 1; done
+	$(BIN)/python bench/bench_monitor.py --skip-live --model $(SEEDS1600)/ens3.pt --tag ensemble1600
+	for f8 in 0.5 0.25; do copy=$(SEEDS1600)/ens3_f8_$$f8.pt; \
+		cp $(SEEDS1600)/ens3.pt $$copy && cp $(SEEDS1600)/ens3.json $${copy%.pt}.json && \
+		$(BIN)/python tools/set_operating_point.py --model $$copy --class-alpha $(CLASS_ALPHA) F8=$$f8 && \
+		$(BIN)/evaluate --model $$copy --data data/validation --split all --hop 64 \
+			--out results/ensemble_1600/ens3_f8_$${f8}_validation || exit 1; \
+	done
+	$(BIN)/python bench/bench_monitor.py --skip-live --model $(SEEDS1600)/ens3_f8_0.25.pt --tag ensemble1600_f8_025
+	$(BIN)/evaluate --model $(SEEDS1600)/ens3_f8_0.25.pt --data data/unseen --split all --hop 64 \
+		--out results/ensemble_1600/ens3_f8_0.25_unseen
+	$(BIN)/python bench/bench_mismatch.py --model $(SEEDS1600)/ens3_f8_0.25.pt --tag ensemble1600_f8_025
+	$(BIN)/python bench/bench_no_commands.py --model $(SEEDS1600)/ens3_f8_0.25.pt --tag ensemble1600_f8_025
 
 # Score the shipped model on the unseen episodes (results/eval_unseen/, the README's table).
 evaluate: $(STAMP) $(UNSEEN)

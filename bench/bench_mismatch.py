@@ -14,8 +14,8 @@ controller and the monitor on the nominal model with the payload estimate):
    sim_joint/calibration_run.py, as a user runs `calibrate`) replayed through MonitorPipeline
    as the monitor runs: label changes to a fault are false alarms, per joint-hour and per
    joint; and the same minutes with the nominal URDF (no calibration), for comparison.
-Writes results/bench_mismatch.csv/.json and prints the tolerance: the largest level with
-no healthy false alarm.
+Writes results/bench_mismatch.csv/.json and prints the tolerance: the largest level up to
+which no level raised a healthy false alarm.
 """
 
 from __future__ import annotations
@@ -102,6 +102,19 @@ def healthy_alarms(model, level: float, minutes: float, seed: int, calibrate: bo
             "false_alarms_by_joint": alarms_by_joint}
 
 
+def tolerance_pct(rows: list[dict]) -> float | None:
+    """Return the largest level up to which no level raised a healthy false alarm (None if the lowest did).
+
+    A level with no alarm above one with an alarm is luck of that level's ten minutes, not tolerance.
+    """
+    tolerance = None
+    for row in sorted(rows, key=lambda r: r["mismatch_pct"]):
+        if row["healthy_false_alarms"]:
+            break
+        tolerance = row["mismatch_pct"]
+    return tolerance
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, default=None)
@@ -125,10 +138,9 @@ def main() -> None:
                          **{f"recall_{c}": scores["recall_pct"][c] for c in CODES},
                          **{f"alarms_{j}": n for j, n in alarms["false_alarms_by_joint"].items()}})
             print_table([{k: rows[-1][k] for k in list(rows[-1])[:9]}])
-    tolerant = [r["mismatch_pct"] for r in rows if r["healthy_false_alarms"] == 0]
-    tolerance = max(tolerant) if tolerant else None
+    tolerance = tolerance_pct(rows)
     print_table([{k: r[k] for k in list(r)[:9]} for r in rows])
-    print(f"largest mismatch without a healthy false alarm: {tolerance} %")
+    print(f"mismatch tolerance (no healthy false alarm at this level or any below): {tolerance} %")
     write_results(tagged("bench_mismatch", args.tag), rows,
                   {"model": model.model_id, "episodes_per_level": args.episodes, "tolerance_pct": tolerance,
                    "seconds": round(time.perf_counter() - started)})

@@ -391,7 +391,8 @@ def onset_episode(model: LoadedModel, label, i: int, rng: np.random.Generator, t
     seen = observable(model, streams, cfg.payload_kg, joint, fault, int(round(onset_s * 1000)), 3)
     during = [fa for fa in report.false_alarms if fa.stamp_ns >= event.onset_ns]
     return {"joint": JOINT_NAMES[joint], "observable": seen, "detected": event.detected, "delay_ms": event.delay_ms,
-            "said": event.first_label, "alarms_before_onset": len(report.false_alarms) - len(during),
+            "said": event.first_label, "said_ms": event.first_label_ms,
+            "alarms_before_onset": len(report.false_alarms) - len(during),
             "bystander_alarms": sum(fa.joint != event.joint for fa in during),
             "own_joint_alarms": sum(fa.joint == event.joint for fa in during),
             "fault": label.code, "onset_s": round(onset_s, 3),
@@ -421,10 +422,16 @@ def detection_delays(model: LoadedModel, onsets_per_class: int, seed: int = 2024
         episodes += mine
     seen = [e for e in episodes if e["observable"]]
     delays = [e["delay_ms"] for e in seen if e["detected"]]
+    # When the faulty joint first carried any fault label: a sensor gain and an offset look alike until the
+    # joint's angle moves, so a fault can be flagged in time and named right only later.
+    flagged = [e["said_ms"] for e in seen if e["said_ms"] is not None]
     summary = {"onsets": len(episodes), "observable": len(seen), "detected": sum(e["detected"] for e in seen),
                "detected_all": sum(e["detected"] for e in episodes),
                "median_ms": float(np.median(delays)) if delays else float("nan"),
                "p95_ms": float(np.percentile(delays, 95)) if delays else float("nan"),
+               "flagged": len(flagged),
+               "flagged_median_ms": float(np.median(flagged)) if flagged else float("nan"),
+               "flagged_p95_ms": float(np.percentile(flagged, 95)) if flagged else float("nan"),
                "bystander_false_alarms": sum(e["bystander_alarms"] for e in episodes),
                "wrong_label_on_faulty_joint": sum(e["own_joint_alarms"] for e in episodes),
                "alarms_before_onset": sum(e["alarms_before_onset"] for e in episodes), "episodes": episodes}
@@ -452,6 +459,9 @@ def offline_rows(delay: dict, healthy: dict) -> list[dict]:
          "unit": f"of {delay['onsets']} onsets ({delay['detected_all']} detected counting all)"},
         {"figure": "detection delay median / p95 (detected observable onsets)",
          "value": f"{delay['median_ms']:.0f} / {delay['p95_ms']:.0f}", "unit": "ms (goal <= 300 / <= 1000)"},
+        {"figure": "first fault label of any class on the faulty joint, median / p95",
+         "value": f"{delay['flagged_median_ms']:.0f} / {delay['flagged_p95_ms']:.0f}",
+         "unit": f"ms, {delay['flagged']} of {delay['observable']} observable onsets flagged"},
         {"figure": f"false alarms in {healthy['minutes']} healthy minutes", "value": str(healthy["false_alarms"]),
          "unit": f"label changes (goal 0); fault-labelled joint-hops {healthy['fault_hops']}/{healthy['hops']}"},
         {"figure": "bystander false alarms during the faults", "value": str(delay["bystander_false_alarms"]),

@@ -9,6 +9,8 @@ matrix against the injected truth, per-joint recall, and for scripts these lines
     balanced <x> %                               every window, against the injected truth
     observable balanced <x> %                    windows whose truth the physics can tell apart
     set accuracy <x> %, mean set size <y>        fault windows: truth within {label} + ambiguous_with
+    balanced ceiling <x> % (...)                 the highest balanced any classifier can reach on these
+                                                 windows, twins looking alike (metrics.ceiling)
 
 `--no-commands` scores the sensor-side diagnosis alone (every window without /joint_commands).
 Writes metrics.json, confusion.md (tables) and confusion.png with --out.
@@ -25,7 +27,7 @@ import numpy as np
 
 from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import HEALTHY, alpha_refusal
-from fault_monitor.metrics import (confusion_table, healthy_claims, hidden_share_by_joint, hidden_share_table,
+from fault_monitor.metrics import (ceiling, confusion_table, healthy_claims, hidden_share_by_joint, hidden_share_table,
                                    observability_summary, per_class_table, plot_confusion, script_lines, summarize)
 from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model, probabilities
 from fault_monitor.output_paths import OutputPathError, prepare_directory
@@ -58,6 +60,7 @@ def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, 
         summary["observability"] = observability_summary(windows.truth, predicted, windows.hidden)
         summary["observability"]["hidden_share_by_joint"] = hidden_share_by_joint(
             windows.truth, windows.hidden, windows.joint, list(dataset.header.get("joint_names", [])))
+        summary["observability"]["ceiling"] = ceiling(windows.truth, windows.label, windows.joint)
     point = model.meta.get("operating_point")
     summary["healthy_claims"] = healthy_claims(windows.truth, predicted, windows.episode, windows.start)
     summary["operating_point"] = (point or {}).get("alpha") if operating_point else None

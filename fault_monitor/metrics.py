@@ -116,6 +116,33 @@ def observable_windows(truth: np.ndarray, hidden: np.ndarray) -> np.ndarray:
     return (truth == NUM_CLASSES - 1) | (set_masks(truth, hidden).sum(axis=1) == 1)
 
 
+def ceiling(truth: np.ndarray, label: np.ndarray, joint: np.ndarray) -> dict:
+    """Return the best plain and balanced accuracy when twins (same joint, same canonical label) look alike.
+
+    Where twins are identical in distribution (a sensor offset on shoulder_joint is F10 there),
+    no classifier can tell their windows apart: per group of windows sharing a joint and a
+    canonical label (`label`, the twin the classifier is trained to say), the best single answer
+    scores that group's most frequent truth. Summed over groups: the highest plain accuracy any
+    classifier can reach; the balanced ceiling credits each group to the class that gains most
+    recall.
+    """
+    groups: dict[tuple[int, int], np.ndarray] = {}
+    for j, lab, t in zip(joint.tolist(), label.tolist(), truth.tolist()):
+        groups.setdefault((j, lab), np.zeros(NUM_CLASSES, dtype=np.int64))[t] += 1
+    support = np.bincount(truth, minlength=NUM_CLASSES).astype(np.float64)
+    best_plain = sum(int(counts.max()) for counts in groups.values())
+    credited = np.zeros(NUM_CLASSES)
+    for counts in groups.values():
+        gain = np.where(support > 0, counts / np.maximum(support, 1), -1.0)
+        credited[int(gain.argmax())] += counts[int(gain.argmax())]
+    present = support > 0
+    twins = sorted({(j, int(t)) for (j, lab), counts in groups.items() for t in np.flatnonzero(counts) if t != lab})
+    return {"accuracy": round(best_plain / max(len(truth), 1), 6),
+            "balanced_accuracy": round(float((credited[present] / support[present]).mean()), 6),
+            "hidden_windows": int((truth != label).sum()), "windows": int(len(truth)),
+            "hidden_classes_by_joint": [(j, CODES[t]) for j, t in twins]}
+
+
 def observability_summary(truth: np.ndarray, predicted: np.ndarray, hidden: np.ndarray) -> dict:
     """Scores that know what the physics can see (observability.py), next to the plain ones.
 
@@ -199,4 +226,7 @@ def script_lines(summary: dict, observable: dict | None) -> list[str]:
         size = observable["mean_set_size"]
         lines.append(f"set accuracy {_pct(observable['set_accuracy'])} %, mean set size "
                      f"{'–' if size is None else f'{size:.3f}'}")
+        if observable.get("ceiling"):
+            lines.append(f"balanced ceiling {_pct(observable['ceiling']['balanced_accuracy'])} % "
+                         "(the best any classifier can reach where twins look alike)")
     return lines

@@ -5,7 +5,9 @@ project quotes is computed the same way.
 
 - A fault EVENT is a period during which one joint's truth is one fault label.
 - It is DETECTED when the monitor's debounced label for that joint equals the truth at a
-  hop inside the period; the DELAY is that hop's stamp minus the onset.
+  hop inside the period; the DELAY is that hop's stamp minus the onset. The first fault label
+  of any class on that joint in the period, and when (`first_label`, `first_label_ms`), tell a
+  fault found late from one flagged in time but first named by a twin (a sensor gain for an offset).
 - A FALSE ALARM is a change of the debounced label to a fault label the truth does not
   have at that moment, outside the settling time after a truth change (a label lagging a
   transition by up to one window plus the debounce is not an alarm, it is latency).
@@ -34,6 +36,7 @@ class FaultEvent:
     detected: bool = False
     delay_ms: float | None = None
     first_label: str | None = None   # the first fault label the monitor gave in the period
+    first_label_ms: float | None = None   # ... and its delay after the onset
 
 
 @dataclass
@@ -134,7 +137,7 @@ class Scorer:
                 for e in events_by_joint.get(joint, []):
                     inside = e.onset_ns <= stamp and (e.end_ns is None or stamp < e.end_ns)
                     if inside and label is not None and label.is_fault and e.first_label is None:
-                        e.first_label = label.code
+                        e.first_label, e.first_label_ms = label.code, (stamp - e.onset_ns) / MS
                     if inside and not e.detected and label is not None and label.code == e.label:
                         e.detected, e.delay_ms = True, (stamp - e.onset_ns) / MS
                 if label is not previous and label is not None and label.is_fault and label is not true_label \

@@ -16,12 +16,13 @@ from conftest import REPO, load_script
 
 from fault_monitor.comparison.noise import add_input_noise, stream_noise_windows
 from fault_monitor.comparison.runs import find_run
-from fault_monitor.comparison.scores import ceiling, figures
+from fault_monitor.comparison.scores import figures
 from fault_monitor.comparison.settings import Settings, load_average
 from fault_monitor.comparison.stages import combined_report, stage_methods, stage_seeds
 from fault_monitor.comparison.store import WindowStore
 from fault_monitor.dataset import append_index, write_episode, write_header
 from fault_monitor.labels import CODES
+from fault_monitor.metrics import ceiling
 from sim_joint.generate_dataset import simulate
 from sim_joint.protocols import paper_episodes
 from sim_joint.robot import JOINT_NAMES

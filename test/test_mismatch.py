@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from conftest import REPO, load_script
+
 from sim_joint.faults import nominal_fault
 from sim_joint.mismatch import MAX_MISMATCH, ModelMismatch, link_lengths, plant_robot
 from sim_joint.robot import MAX_PAYLOAD_KG, NUM_JOINTS, load_robot
@@ -98,3 +100,14 @@ def test_a_fault_still_acts_on_a_mismatched_plant():
 def test_invalid_mismatch_is_refused(magnitude, seed):
     with pytest.raises(ValueError, match="model mismatch"):
         ModelMismatch(magnitude, seed)
+
+
+def test_the_tolerance_stops_at_the_first_level_with_a_healthy_false_alarm(monkeypatch):
+    """bench_mismatch called 20 % the tolerance of a model with an alarm at 10 % and none at 20 %."""
+    monkeypatch.syspath_prepend(str(REPO / "bench"))   # the bench scripts import their common.py
+    bench = load_script(REPO / "bench" / "bench_mismatch.py")
+    rows = [{"mismatch_pct": pct, "healthy_false_alarms": n} for pct, n in ((0.0, 0), (5.0, 0), (10.0, 1), (20.0, 0))]
+    assert bench.tolerance_pct(rows) == 5.0
+    assert bench.tolerance_pct(rows[::-1]) == 5.0           # in whatever order the levels were given
+    assert bench.tolerance_pct([r | {"healthy_false_alarms": 0} for r in rows]) == 20.0
+    assert bench.tolerance_pct([{"mismatch_pct": 0.0, "healthy_false_alarms": 2}] + rows[1:]) is None

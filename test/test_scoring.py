@@ -27,6 +27,7 @@ def test_detection_delay_and_no_false_alarm():
     r = sc.report()
     assert len(r.events) == 1 and r.events[0].detected
     assert r.events[0].delay_ms == pytest.approx(400)
+    assert (r.events[0].first_label, r.events[0].first_label_ms) == ("F6", pytest.approx(400))
     assert r.false_alarms == []
     assert r.accuracy == 1.0  # the lag falls inside the settling time
 
@@ -43,6 +44,7 @@ def test_wrong_label_is_not_a_detection_and_a_settled_wrong_change_is_a_false_al
     sc.add_prediction("j2", int(4.05 * S), HEALTHY)
     r = sc.report()
     assert not r.events[0].detected and r.events[0].first_label == "F8"
+    assert r.events[0].first_label_ms == pytest.approx(300)   # flagged 300 ms after the onset, as another fault
     assert [(fa.joint, fa.predicted) for fa in r.false_alarms] == [("j2", "F6")]
     assert r.accuracy < 1.0
 

@@ -12,9 +12,9 @@ import pytest
 
 from conftest import REPO, STARTUP_S, executable, load_script, wait_for
 
-from fault_monitor.evaluate import evaluate
+from fault_monitor.evaluate import evaluate, report_text
 from fault_monitor.labels import CODES, HEALTHY
-from fault_monitor.metrics import observable_windows
+from fault_monitor.metrics import ceiling, observable_windows, summarize
 from fault_monitor.model_io import describe_operating_point, load_model
 from sim_joint.generate_dataset import generate
 from sim_joint.robot import JOINT_NAMES
@@ -79,6 +79,19 @@ def test_accuracy_on_a_generalization_dataset_never_used_in_training(evaluated):
     assert summary["balanced_accuracy"] >= MIN_BALANCED, summary["balanced_accuracy"]
     healthy = windows.truth == HEALTHY.index
     assert (predicted[healthy] == HEALTHY.index).mean() >= MIN_HEALTHY_RECALL
+
+
+def test_evaluate_prints_the_balanced_ceiling_the_twins_set(evaluated):
+    """The balanced figure is read against the best any classifier can reach on the same windows."""
+    summary, windows, predicted = evaluated
+    top = summary["observability"]["ceiling"]
+    assert top == ceiling(windows.truth, windows.label, windows.joint)
+    # Twins exist on these episodes (shoulder_joint's offsets), so the ceiling is below 100 and above the model.
+    assert summary["balanced_accuracy"] <= top["balanced_accuracy"] < 1.0
+    assert summarize(windows.truth, windows.label)["balanced_accuracy"] <= top["balanced_accuracy"]
+    lines = report_text(summary).splitlines()
+    assert f"balanced ceiling {100 * top['balanced_accuracy']:.2f} % (the best any classifier can reach where " \
+           "twins look alike)" in lines
 
 
 def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):

@@ -35,20 +35,65 @@ def reproduce_operating_point(meta: dict) -> list[str]:
     return [f"                    # then tools/set_operating_point.py --model models/dcnn.pt --class-alpha {powers}"]
 
 
-def card(meta: dict, evaluation: dict | None, extra: str) -> str:
+def what_it_is(meta: dict) -> str:
+    """One network, or an ensemble of several (tools/ensemble_models.py: the mean of their log-probabilities)."""
+    dcnn = "the seed paper's DCNN (six Conv1d/BN/ReLU/MaxPool blocks, dropout 0.5, FC 100, 10 outputs)"
+    members = meta.get("members")
+    if not members:
+        return dcnn
+    return (f"an ensemble of {len(members)} networks of {dcnn}, trained on the same episodes at seeds "
+            f"{', '.join(str(m['seed']) for m in members)}; its label is the argmax of the mean of their "
+            "log-probabilities (classifiers/ensemble.py)")
+
+
+def reproduce_lines(meta: dict) -> list[str]:
+    """Return what `make model` runs: each member's training and the join, or the one network's."""
+    members = meta.get("members")
+    if not members:
+        return ["    make model      # " + meta.get("command", "train ...")]
+    return ["    make model      # " + members[0].get("command", "train ..."),
+            *[f"                    # {m.get('command', 'train ...')}" for m in members[1:]],
+            f"                    # {meta.get('command', 'tools/ensemble_models.py ...')}"]
+
+
+def training_lines(meta: dict) -> list[str]:
     t = meta["training"]
+    shared = (f"- Training: Adam lr {t['lr']}, x{t['lr_decay']} per epoch, L2 {t['weight_decay']}, batch "
+              f"{t['batch_size']}, up to {t['max_per_class']} windows per class per epoch (class-balanced), early "
+              f"stopping (patience {t['patience']}) on validation loss")
+    members = meta.get("members")
+    if not members:
+        return [f"{shared}: {t['epochs_run']} epochs, best {t['best_epoch']}, {t['seconds']:.0f} s on this machine, "
+                f"seed {t['seed']}."]
+    return [f"{shared}, each member: " + "; ".join(
+        f"`{m['model_id']}` seed {m['seed']}, best epoch {m['best_epoch']}" for m in members) + "."]
+
+
+def test_split_lines(meta: dict) -> list[str]:
+    test = (meta.get("metrics") or {}).get("test")
+    if not test:
+        # An ensemble's metadata drops its first member's test figures (model_ensemble.py): they were not its own.
+        return ["## Test split of the training dataset", "",
+                "Not recorded for an ensemble: `evaluate --data <the training dataset> --split test` scores it.", ""]
+    return ["## Test split of the training dataset (episodes never seen in training)", "",
+            f"At the operating point chosen in training (alpha {meta['operating_point']['alpha']:g} for every "
+            "class).", "", per_class_table(test), "", confusion_table(test), "",
+            *script_lines(test, test.get("observability")), ""]
+
+
+def card(meta: dict, evaluation: dict | None, extra: str) -> str:
     d = meta["dataset"]
     lines = [
         "# Model card: models/dcnn.pt",
         "",
-        f"`{meta['model_id']}` — the seed paper's DCNN (six Conv1d/BN/ReLU/MaxPool blocks, dropout 0.5, FC 100, "
-        f"10 outputs), N1 = {meta['window']} samples (1 kHz), input `{meta['input']['kind']}`"
+        f"`{meta['model_id']}` — {what_it_is(meta)}, N1 = {meta['window']} samples (1 kHz), input "
+        f"`{meta['input']['kind']}`"
         f"{' with the context of every joint' if meta['input'].get('context') else ''} ({meta['channels']} channels), "
         f"{Path(REPO / 'models/dcnn.pt').stat().st_size / 1e6:.2f} MB. Code version {meta['code_version']}.",
         "",
         "## Reproduce",
         "",
-        "    make model      # " + meta.get("command", "train ..."),
+        *reproduce_lines(meta),
         *reproduce_operating_point(meta),
         "",
         "## Data and protocol",
@@ -67,22 +112,10 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
         f"a label change counts only if the new label covers >= {d['min_label_fraction']:.0%} of it.",
         f"- Normalisation from the training split only: {meta['normalisation']['kind']} "
         f"({meta['normalisation']['computed_on']}), stored in the state_dict and here.",
-        f"- Training: Adam lr {t['lr']}, x{t['lr_decay']} per epoch, L2 {t['weight_decay']}, batch {t['batch_size']}, "
-        f"up to {t['max_per_class']} windows per class per epoch (class-balanced), early stopping (patience "
-        f"{t['patience']}) on validation loss: {t['epochs_run']} epochs, best {t['best_epoch']}, {t['seconds']:.0f} s "
-        f"on this machine, seed {t['seed']}.",
+        *training_lines(meta),
         f"- Operating point (the class prior to a power, added to the logits): {operating_point_line(meta)}.",
         "",
-        "## Test split of the training dataset (episodes never seen in training)",
-        "",
-        f"At the operating point chosen in training (alpha {meta['operating_point']['alpha']:g} for every class).",
-        "",
-        per_class_table(meta["metrics"]["test"]),
-        "",
-        confusion_table(meta["metrics"]["test"]),
-        "",
-        *script_lines(meta["metrics"]["test"], meta["metrics"]["test"].get("observability")),
-        "",
+        *test_split_lines(meta),
     ]
     if evaluation:
         ds = evaluation["dataset"]

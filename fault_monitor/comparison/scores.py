@@ -1,4 +1,4 @@
-"""The figures of a run's test predictions, what the physics can see, and the ceiling it sets.
+"""The figures of a run's test predictions and what the physics can see.
 
 Every figure is against the INJECTED truth (windows' `truth`), per class and balanced (the
 mean of the ten recalls: the generalization test split is ~90 % healthy windows). Next to
@@ -7,12 +7,7 @@ them, from observability.py through metrics.observability_summary:
 - set accuracy and mean set size: over fault windows, whether the truth lies in the predicted
   label's ambiguity set ({label} + ambiguous_with, what the monitor publishes), and its size.
 
-`ceiling`: where twins are identical in distribution (a sensor offset on shoulder_joint is
-F10 there), no classifier can tell their windows apart; per group of windows sharing a
-joint and a canonical label (the twin the classifier is trained to say), the best single
-answer scores that group's most frequent truth. Summed over groups: the highest plain
-accuracy any classifier can reach; the balanced ceiling picks per group the class that
-gains most recall.
+The ceiling those twins set is metrics.ceiling, shared with `evaluate`.
 """
 
 from __future__ import annotations
@@ -54,25 +49,6 @@ def prediction_figures(predictions: dict[str, np.ndarray], log_prior: np.ndarray
     p = predictions["probabilities"].astype(np.float64)
     scores = np.log(np.maximum(p, 1e-30)) + (log_prior if log_prior is not None else 0.0)
     return figures(predictions["truth"], scores.argmax(axis=1), predictions["hidden"])
-
-
-def ceiling(truth: np.ndarray, label: np.ndarray, joint: np.ndarray) -> dict:
-    """Return the best plain and balanced accuracy when twins (same joint, same canonical label) look alike."""
-    groups: dict[tuple[int, int], np.ndarray] = {}
-    for j, lab, t in zip(joint.tolist(), label.tolist(), truth.tolist()):
-        groups.setdefault((j, lab), np.zeros(NUM_CLASSES, dtype=np.int64))[t] += 1
-    support = np.bincount(truth, minlength=NUM_CLASSES).astype(np.float64)
-    best_plain = sum(int(counts.max()) for counts in groups.values())
-    credited = np.zeros(NUM_CLASSES)
-    for counts in groups.values():
-        gain = np.where(support > 0, counts / np.maximum(support, 1), -1.0)
-        credited[int(gain.argmax())] += counts[int(gain.argmax())]
-    present = support > 0
-    twins = sorted({(j, int(t)) for (j, lab), counts in groups.items() for t in np.flatnonzero(counts) if t != lab})
-    return {"accuracy": round(best_plain / max(len(truth), 1), 6),
-            "balanced_accuracy": round(float((credited[present] / support[present]).mean()), 6),
-            "hidden_windows": int((truth != label).sum()), "windows": int(len(truth)),
-            "hidden_classes_by_joint": [(j, CODES[t]) for j, t in twins]}
 
 
 def by_joint(predictions: dict[str, np.ndarray], joints: int) -> dict:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from fault_monitor.comparison.runs import Run, find_run, inference_timing, test_windows, train_run
-from fault_monitor.comparison.scores import by_joint, ceiling
+from fault_monitor.comparison.scores import by_joint
 from fault_monitor.comparison.settings import (INPUTS, NEW_INPUT, OLD_INPUT, PROTOCOL_HOP, PROTOCOL_TEXT, Settings,
                                                command_line, load_average, utc_now)
 from fault_monitor.comparison.store import WindowStore
@@ -25,6 +25,7 @@ from fault_monitor.comparison.tables import (FIGURE_HEADER, figure_cells, header
                                              recall_table, recipe_text, run_row, split_notes, write_csv,
                                              write_markdown)
 from fault_monitor.labels import CODES
+from fault_monitor.metrics import ceiling
 from fault_monitor.train import DEFAULT_WINDOW
 
 PREVIOUS = Path("previous/compare_methods.csv")      # under results/: the runs before the residual input
@@ -215,7 +216,7 @@ def stage_seeds(settings: Settings, store: WindowStore, started: float, load: st
              "initial weights and the order of the epochs' windows; the split is fixed). The seed paper reports "
              "every one of its 10 trainings above 99 %, the lowest 99.6 % (paper protocol). Observable accuracy: "
              "over the test windows whose truth has no indistinguishable twin. Ceiling: the best any classifier "
-             "can reach on these test windows when twins look alike (scores.ceiling)."]
+             "can reach on these test windows when twins look alike (metrics.ceiling)."]
     lines = header(f"DCNN from {len(seeds)} random initialisations", settings, load, time.perf_counter() - started,
                    notes)
     lines += ["| protocol | runs | figure | min % | mean % | max % | physical ceiling % |", "|---" * 7 + "|"]
