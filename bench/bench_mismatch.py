@@ -14,8 +14,9 @@ controller and the monitor on the nominal model with the payload estimate):
    sim_joint/calibration_run.py, as a user runs `calibrate`) replayed through MonitorPipeline
    as the monitor runs: label changes to a fault are false alarms, per joint-hour and per
    joint; and the same minutes with the nominal URDF (no calibration), for comparison.
-Writes results/bench_mismatch.csv/.json and prints the tolerance: the largest level up to
-which no level raised a healthy false alarm.
+Writes results/bench_mismatch.csv/.json (the JSON's meta lists each false alarm: minute, payload,
+joint, label, time and length) and prints the tolerance: the largest level up to which no level
+raised a healthy false alarm.
 """
 
 from __future__ import annotations
@@ -79,6 +80,7 @@ def healthy_alarms(model, level: float, minutes: float, seed: int, calibrate: bo
     """
     rng = np.random.default_rng(seed)
     alarms_by_joint = dict.fromkeys(JOINT_NAMES, 0)
+    alarms: list[dict] = []
     seconds = 0.0
     for e in range(max(1, int(round(minutes * 60 / EPISODE_S)))):
         spec = healthy_spec(rng, level, e)
@@ -89,17 +91,34 @@ def healthy_alarms(model, level: float, minutes: float, seed: int, calibrate: bo
         pipeline = MonitorPipeline(model, PipelineConfig(joints=JOINT_NAMES), robot, clock_ns=lambda: 0)
         stamps = (10_000 + e * 100_000 + np.arange(int(EPISODE_S * 1000))) * MS
         out = feed_arrays(pipeline, stamps, JOINT_NAMES, {k: streams[k] for k in KEYS})
-        previous = [None] * len(JOINT_NAMES)
-        for _, verdicts in out.hops:
-            for j, v in enumerate(verdicts):
-                if v.label is not None and v.label is not previous[j] and v.label.is_fault:
-                    alarms_by_joint[v.joint] += 1
-                previous[j] = v.label
+        for run in alarm_runs(out.hops, e, int(stamps[0])):
+            alarms_by_joint[run["joint"]] += 1
+            alarms.append(run | {"payload_kg": round(spec.payload_kg, 2)})
         seconds += EPISODE_S
     joint_hours = seconds * len(JOINT_NAMES) / 3600.0
     return {"healthy_minutes": round(seconds / 60, 1), "healthy_false_alarms": sum(alarms_by_joint.values()),
             "false_alarms_per_joint_hour": round(sum(alarms_by_joint.values()) / joint_hours, 2),
-            "false_alarms_by_joint": alarms_by_joint}
+            "false_alarms_by_joint": alarms_by_joint, "alarms": alarms}
+
+
+def alarm_runs(hops: list, minute: int, origin_ns: int) -> list[dict]:
+    """Each run of one fault label on a joint of a healthy arm: a false alarm, where and how long.
+
+    A run begins at every change of a joint's label to a fault label (F2 then F1 is two alarms) and
+    lasts while that label does; `at_s` is its first hop after `origin_ns`, `hops` its length.
+    """
+    runs: list[dict] = []
+    current: dict[str, dict] = {}
+    for stamp, verdicts in hops:
+        for v in verdicts:
+            code = v.label.code if v.label is not None and v.label.is_fault else None
+            run = current.get(v.joint)
+            if run is not None and run["label"] != code:
+                runs.append(current.pop(v.joint))
+            if code is not None:
+                current.setdefault(v.joint, {"minute": minute, "joint": v.joint, "label": code,
+                                             "at_s": round((stamp - origin_ns) / 1e9, 3), "hops": 0})["hops"] += 1
+    return sorted(runs + list(current.values()), key=lambda r: (r["at_s"], r["joint"]))
 
 
 def tolerance_pct(rows: list[dict]) -> float | None:
@@ -126,24 +145,29 @@ def main() -> None:
     model = load_model(args.model)
     model.use_backend(threads=1)
     rows, started = [], time.perf_counter()
+    examples: dict[str, dict] = {}   # each level's false alarms (all identified, the first 20 with the URDF alone)
     with tempfile.TemporaryDirectory() as tmp:
         for i, level in enumerate(args.levels):
             scores = window_scores(model, level, args.episodes, 3100 + i, Path(tmp))
             alarms = healthy_alarms(model, level, args.healthy_minutes, 4100 + i)
             uncalibrated = healthy_alarms(model, level, args.healthy_minutes, 4100 + i, calibrate=False)
+            examples[f"{100 * level:g} %"] = {"identified": alarms["alarms"], "urdf_alone": uncalibrated["alarms"][:20]}
             rows.append({"mismatch_pct": round(100 * level, 1),
                          **{k: v for k, v in scores.items() if k != "recall_pct"},
-                         **{k: v for k, v in alarms.items() if k != "false_alarms_by_joint"},
+                         **{k: v for k, v in alarms.items() if k not in ("false_alarms_by_joint", "alarms")},
                          "uncalibrated_false_alarms_per_joint_hour": uncalibrated["false_alarms_per_joint_hour"],
                          **{f"recall_{c}": scores["recall_pct"][c] for c in CODES},
                          **{f"alarms_{j}": n for j, n in alarms["false_alarms_by_joint"].items()}})
             print_table([{k: rows[-1][k] for k in list(rows[-1])[:9]}])
+            for run in alarms["alarms"]:
+                print(f"  false alarm, arm identified: minute {run['minute']} ({run['payload_kg']} kg), {run['joint']} "
+                      f"{run['label']} at {run['at_s']} s for {run['hops']} hops")
     tolerance = tolerance_pct(rows)
     print_table([{k: r[k] for k in list(r)[:9]} for r in rows])
     print(f"mismatch tolerance (no healthy false alarm at this level or any below): {tolerance} %")
     write_results(tagged("bench_mismatch", args.tag), rows,
                   {"model": model.model_id, "episodes_per_level": args.episodes, "tolerance_pct": tolerance,
-                   "seconds": round(time.perf_counter() - started)})
+                   "seconds": round(time.perf_counter() - started), "false_alarms": examples})
 
 
 if __name__ == "__main__":

@@ -111,3 +111,22 @@ def test_the_tolerance_stops_at_the_first_level_with_a_healthy_false_alarm(monke
     assert bench.tolerance_pct(rows[::-1]) == 5.0           # in whatever order the levels were given
     assert bench.tolerance_pct([r | {"healthy_false_alarms": 0} for r in rows]) == 20.0
     assert bench.tolerance_pct([{"mismatch_pct": 0.0, "healthy_false_alarms": 2}] + rows[1:]) is None
+
+
+def test_each_false_alarm_is_a_run_of_one_fault_label_with_its_place_and_length(monkeypatch):
+    """bench_mismatch counted label changes to a fault; it now also says which label, where and how long."""
+    from types import SimpleNamespace
+
+    from fault_monitor.labels import HEALTHY, get_label
+
+    monkeypatch.syspath_prepend(str(REPO / "bench"))
+    bench = load_script(REPO / "bench" / "bench_mismatch.py")
+    f1, f2 = get_label("F1"), get_label("F2")
+    wrist2 = [None, HEALTHY, f2, f2, f1, HEALTHY, f2, None, f2]   # F2, F1, F2 and F2 again after a gap: 4 alarms
+    hops = [(1_000_000_000 + 50_000_000 * i,
+             [SimpleNamespace(joint="wrist2_joint", label=lab), SimpleNamespace(joint="wrist3_joint", label=HEALTHY)])
+            for i, lab in enumerate(wrist2)]
+    runs = bench.alarm_runs(hops, minute=8, origin_ns=1_000_000_000)
+    assert [(r["label"], r["at_s"], r["hops"]) for r in runs] == [("F2", 0.1, 2), ("F1", 0.2, 1), ("F2", 0.3, 1),
+                                                                  ("F2", 0.4, 1)]
+    assert {r["joint"] for r in runs} == {"wrist2_joint"} and {r["minute"] for r in runs} == {8}
