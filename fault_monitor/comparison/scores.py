@@ -14,21 +14,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from fault_monitor.labels import CODES, HEALTHY, NUM_CLASSES
-from fault_monitor.metrics import observability_summary, summarize
-from fault_monitor.observability import set_masks
-
-
-def observable_mask(truth: np.ndarray, hidden: np.ndarray) -> np.ndarray:
-    """Windows whose truth the physics can tell apart (healthy, or a singleton ambiguity set)."""
-    return (truth == HEALTHY.index) | (set_masks(truth, hidden).sum(axis=1) == 1)
+from fault_monitor.labels import CODES, NUM_CLASSES
+from fault_monitor.metrics import observability_summary, observable_windows, summarize
 
 
 def figures(truth: np.ndarray, predicted: np.ndarray, hidden: np.ndarray) -> dict:
     """Plain, observable and set-valued figures of predicted class indices."""
     plain = summarize(truth, predicted)
     seen = observability_summary(truth, predicted, hidden)
-    observable = observable_mask(truth, hidden)
+    observable = observable_windows(truth, hidden)
     return {
         "windows": plain["windows"], "accuracy": plain["accuracy"], "balanced_accuracy": plain["balanced_accuracy"],
         "recall": {c: plain["per_class"][c]["recall"] for c in CODES},

@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from fault_monitor.comparison.runs import Run
-from fault_monitor.comparison.scores import observable_mask, prediction_figures
+from fault_monitor.comparison.scores import prediction_figures
 from fault_monitor.comparison.settings import INPUTS, NEW_INPUT
 from fault_monitor.comparison.store import WindowStore, digest
 from fault_monitor.dataset import Dataset, EpisodeRecord
 from fault_monitor.labels import CODES, FAULTS, HEALTHY
+from fault_monitor.metrics import observable_windows
 from fault_monitor.model_io import LoadedModel, load_model, save_model
 from fault_monitor.model_metadata import choose_operating_point
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
@@ -105,7 +106,7 @@ def classify_alarms(report: ScoreReport, scorer: Scorer) -> dict[str, int]:
 
 def observable_onsets(predictions: dict[str, np.ndarray], names: tuple[str, ...]) -> set[tuple[str, str]]:
     """(episode/joint key, fault code) whose fault shows without a twin in some offline test window."""
-    seen = observable_mask(predictions["truth"], predictions["hidden"]) & (predictions["truth"] != HEALTHY.index)
+    seen = observable_windows(predictions["truth"], predictions["hidden"]) & (predictions["truth"] != HEALTHY.index)
     return {(f"e{e:04d}/{names[j]}", CODES[t]) for e, j, t in
             zip(predictions["episode"][seen].tolist(), predictions["joint"][seen].tolist(),
                 predictions["truth"][seen].tolist())}
