@@ -15,7 +15,9 @@ Input kinds, recorded in the model's metadata ("input"):
   coupling; seeing them all tells the source from the bystander), a one-hot of the target,
   and a flag saying whether /joint_commands was there. Without commands r_a, tau_cmd and
   dSensor are undefined: they are zero and the flag is 0 (the model is trained with such
-  windows too, to give the sensor-side diagnosis alone).
+  windows too, to give the sensor-side diagnosis alone). One more per-joint signal,
+  `offset_gain_corr` (the correlation of the joint's offset and gain estimates), is there for
+  observability.py and never enters the classifier: models before it keep their input.
 - "fused" and "two_channel": Eq. 12 of the seed paper (fusion.py), kept for the comparison;
   with context, every joint's channels rotated and a one-hot, as before.
 """
@@ -33,13 +35,17 @@ from fault_monitor.residuals import ResidualConfig
 KINDS = ("residual", "fused", "two_channel")
 # Per-joint signals of the residual input (stage 1), from the streams and residuals.py.
 RESIDUAL_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std", "offset_z", "gain_z",
-                    "offset_single", "gain_single", "frozen")
+                    "offset_single", "gain_single", "frozen", "offset_gain_corr")
+# Read by observability.py only, never by the classifier (models before them keep their input).
+OBSERVABILITY_SIGNALS = ("offset_gain_corr",)
+CLASSIFIER_SIGNALS = tuple(name for name in RESIDUAL_SIGNALS if name not in OBSERVABILITY_SIGNALS)
 COMMAND_SIGNALS = ("r_a", "tau_cmd", "delta_sensor")       # undefined without /joint_commands
 TARGET_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std", "offset_z", "gain_z")
 CONTEXT_SIGNALS = ("offset_single", "gain_single", "frozen")   # every joint's, rotated so the target leads
 WINDOW_FEATURES = ("actuator_gain", "actuator_gain_z", "actuator_offset_z")   # per window, actuator_fit()
 STREAMS_NEEDED = {"residual": ("q_sensor", "v_sensor", "tau_meas", "q_ref", "tau_cmd", "r_m", "jump", "offset",
-                               "offset_std", "gain", "gain_std", "offset_single", "gain_single", "misfit"),
+                               "offset_std", "gain", "gain_std", "offset_single", "gain_single", "misfit",
+                               "offset_gain_corr"),
                   "fused": ("q_sensor", "q_ref", "tau_meas"), "two_channel": ("q_sensor", "q_ref", "tau_meas")}
 
 
@@ -71,7 +77,7 @@ class InputSpec:
         """Input channels of the classifier for one target joint."""
         j, c = self.joints, len(self.signal_names)
         if self.kind == "residual":
-            own = len(TARGET_SIGNALS) if self.context else c
+            own = len(TARGET_SIGNALS) if self.context else len(CLASSIFIER_SIGNALS)
             return own + (len(CONTEXT_SIGNALS) * j + j if self.context else 0) + len(WINDOW_FEATURES) + 1
         return j * c + j if self.context else c
 
@@ -81,7 +87,7 @@ class InputSpec:
         if self.kind != "residual":
             return list(range(self.channels - self.joints, self.channels)) if self.context else []
         if not self.context:
-            return [RESIDUAL_SIGNALS.index("frozen"), self.channels - 1]
+            return [CLASSIFIER_SIGNALS.index("frozen"), self.channels - 1]
         frozen = len(TARGET_SIGNALS) + CONTEXT_SIGNALS.index("frozen") * self.joints
         onehot = self.channels - 1 - self.joints
         return list(range(frozen, frozen + self.joints)) + list(range(onehot, onehot + self.joints)) + \
@@ -119,6 +125,7 @@ class InputSpec:
         out[..., 9, :] = streams["offset_single"]
         out[..., 10, :] = streams["gain_single"]
         out[..., 11, :] = streams["v_sensor"] == 0.0   # a frozen encoder's velocity is exactly zero
+        out[..., 12, :] = streams["offset_gain_corr"]
         return out
 
     # -- stage 2 ------------------------------------------------------------------------
@@ -133,7 +140,7 @@ class InputSpec:
         present = np.broadcast_to(np.asarray(commands, dtype=bool), (batch,))
         own = signals[np.arange(batch), target]                                  # (B, C, T)
         out = np.zeros((batch, self.channels, length), dtype=np.float32)
-        names = TARGET_SIGNALS if self.context else RESIDUAL_SIGNALS
+        names = TARGET_SIGNALS if self.context else CLASSIFIER_SIGNALS
         out[:, : len(names)] = own[:, [RESIDUAL_SIGNALS.index(n) for n in names]]
         at = len(names)
         if self.context:

@@ -1,14 +1,22 @@
 """What the physics can and cannot see, computed per window from the residual front end.
 
 A fault class is only as visible as its smallest fault's trace in the residuals. Per
-window and joint (the "residual" input, model_input.py):
-- sensor offset: hidden when the offset estimate's standard error (sensor_estimator.py)
-  exceeds offset_min / z and no position jump (the onset) lies in the window. The
-  estimator's standard error stays at its prior where the joint's angle never enters the
-  dynamics (shoulder_joint), and where gravity barely loads it (wrist3_joint, wrist2_joint
-  without payload): there F2 reads as F10 and F8 as F6.
-- sensor gain: hidden when the gain estimate's standard error exceeds kappa_min / z (a
-  slow, small motion): F1 reads as F10, F5 as F4, F9 as F6.
+window and joint (the "residual" input, model_input.py), from the sensor estimator's
+standard errors (sensor_estimator.py: marginal, every other parameter free) and the
+correlation rho of the joint's own offset and gain estimates:
+- sensor offset vs healthy: hidden when the offset's standard error exceeds offset_min / z
+  and no position jump (the onset) lies in the window. With `gain_vs_offset` the error is
+  the one with the gain held at zero, std sqrt(1 - rho^2); without it (the shipped rule) the
+  marginal one. It stays at its prior where the joint's angle never enters the dynamics
+  (shoulder_joint), and where gravity barely loads it (wrist3_joint, wrist2_joint without
+  payload): there F2 reads as F10 and F8 as F6.
+- sensor gain vs healthy: the same with the gain's standard error and kappa_min (a slow,
+  small motion): F1 reads as F10, F5 as F4, F9 as F6.
+- sensor gain vs offset (only with `gain_vs_offset`): a gain error (lambda - 1) q is an
+  offset while q barely moves in the window. The marginal standard error is the one that separates them: a gain is told
+  from every offset when kappa > z gain_std, an offset from every gain when
+  |f_b| > z offset_std. Otherwise F1 reads as F2 and F9 as F8 (and back); no position jump
+  helps, since both faults start with one.
 - actuator gain (r_a = (rho - 1) tau_cmd): hidden when (1 - rho_max) RMS(tau_cmd) is below
   z torque-noise standard errors over the window (no torque demanded); told from an offset
   only when tau_cmd varies: (1 - rho_max) std(tau_cmd) against the same bound.
@@ -32,11 +40,13 @@ import numpy as np
 from fault_monitor.labels import LABELS, FaultKind, FaultLabel
 
 SIGNAL = {"r_a": 0, "tau_cmd": 1, "delta_sensor": 2, "jump": 3, "r_m": 4, "offset_std": 5, "gain_std": 6,
-          "offset_z": 7, "gain_z": 8, "offset_single": 9, "gain_single": 10, "frozen": 11}   # model_input
+          "offset_z": 7, "gain_z": 8, "offset_single": 9, "gain_single": 10, "frozen": 11,
+          "offset_gain_corr": 12}   # model_input.RESIDUAL_SIGNALS
 # Preference among twins: what the label says when the physics cannot decide.
 _RANK = {FaultKind.HEALTHY: 0, FaultKind.OFFSET: 1, FaultKind.GAIN: 2, FaultKind.MALFUNCTION: 3}
 HIDDEN_MODES = ("sensor_offset", "sensor_gain", "actuator_gain", "actuator_gain_vs_offset", "actuator",
-                "sensor_offset_after_onset")   # the last: hidden once the onset has left the window
+                "sensor_offset_after_onset",   # hidden once the onset has left the window
+                "sensor_gain_vs_offset")
 
 
 @dataclass(frozen=True)
@@ -54,25 +64,33 @@ class ObservabilityConfig:
     # z-score| of the estimates on healthy training windows (train.py calibrates them).
     offset_floor: tuple[float, ...] = (0.0,) * 6
     gain_floor: tuple[float, ...] = (0.0,) * 6
+    # Sensor offset and gain each against healthy (the estimates' correlation) and against each
+    # other. Off (the shipped rule, and models before the option): the marginal standard errors
+    # against healthy alone, no gain-offset twins. On, trained labels made healthy arms under
+    # model error read as F2 (README, "The sensor fit through an onset"): an option, not the default.
+    gain_vs_offset: bool = False
 
     def to_dict(self) -> dict:
         return {"z": self.z, "offset_min": self.offset_min, "kappa_min": self.kappa_min,
                 "actuator_gain_min": self.actuator_gain_min, "torque_noise": list(self.torque_noise),
                 "jump_threshold": self.jump_threshold, "offset_floor": list(self.offset_floor),
-                "gain_floor": list(self.gain_floor)}
+                "gain_floor": list(self.gain_floor), "gain_vs_offset": self.gain_vs_offset}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ObservabilityConfig":
         joints = len(d["torque_noise"])
+        gain_vs_offset = d.get("gain_vs_offset", False)      # models before it: off
+        if not isinstance(gain_vs_offset, bool):
+            raise ValueError(f"observability gain_vs_offset must be true or false, got {gain_vs_offset!r}")
         return cls(float(d["z"]), float(d["offset_min"]), float(d["kappa_min"]), float(d["actuator_gain_min"]),
                    tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]),
                    tuple(float(x) for x in d.get("offset_floor", (0.0,) * joints)),
-                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)))
+                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)), gain_vs_offset)
 
 
 def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | bool,
                  config: ObservabilityConfig, sizes: np.ndarray | None = None) -> np.ndarray:
-    """(B, 6) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
+    """(B, 7) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
 
     `sizes` (B, 3): the window's true fault sizes |f_b| (rad), kappa, 1 - rho where known
     (training and evaluation: is THIS fault visible?); otherwise the smallest fault of each
@@ -88,8 +106,11 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
         gain_min = np.where(sizes[:, 2] > 0, sizes[:, 2], gain_min)
     n = signals.shape[-1]
     jumped = np.abs(signals[:, SIGNAL["jump"]]).max(axis=-1) > config.jump_threshold
-    offset_std = signals[:, SIGNAL["offset_std"]].mean(axis=-1)
-    gain_std = signals[:, SIGNAL["gain_std"]].mean(axis=-1)
+    offset_std = signals[:, SIGNAL["offset_std"]].astype(np.float64)
+    gain_std = signals[:, SIGNAL["gain_std"]].astype(np.float64)
+    alone = np.ones_like(offset_std)     # the standard error with the other sensor parameter held at zero
+    if config.gain_vs_offset:
+        alone = np.sqrt(np.clip(1.0 - signals[:, SIGNAL["offset_gain_corr"]].astype(np.float64) ** 2, 0.0, 1.0))
     tau_cmd = signals[:, SIGNAL["tau_cmd"]].astype(np.float64)
     bound = config.z * np.asarray(config.torque_noise)[joint] / math.sqrt(n)
     rms = np.sqrt((tau_cmd ** 2).mean(axis=-1))
@@ -98,32 +119,38 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
     out = np.zeros((signals.shape[0], len(HIDDEN_MODES)), dtype=bool)
     offset_z = np.maximum(config.z, np.asarray(config.offset_floor)[joint])
     gain_z = np.maximum(config.z, np.asarray(config.gain_floor)[joint])
-    out[:, 5] = offset_std * offset_z > offset_min
+    out[:, 5] = (offset_std * alone).mean(axis=-1) * offset_z > offset_min
     out[:, 0] = out[:, 5] & ~jumped
-    out[:, 1] = (gain_std * gain_z > kappa_min) & ~jumped
+    out[:, 1] = ((gain_std * alone).mean(axis=-1) * gain_z > kappa_min) & ~jumped
     out[:, 2] = present & (gain_min * rms < bound)
     out[:, 3] = present & (gain_min * spread < bound)
     out[:, 4] = ~present
+    if config.gain_vs_offset:
+        is_offset = sizes is not None and sizes[:, 0] > 0     # an offset's twin gain, else a gain's twin offset
+        out[:, 6] = np.where(is_offset, offset_std.mean(axis=-1) * offset_z > offset_min,
+                             gain_std.mean(axis=-1) * gain_z > kappa_min)
     return out
 
 
 def _component_class(kind: FaultKind, hidden: np.ndarray, sensor: bool) -> frozenset[FaultKind]:
-    """Return the kinds a component could be, given the hidden modes (one window)."""
+    """Return the kinds a component could be, given the hidden modes (one window).
+
+    Each hidden mode makes one pair of kinds look alike; the class is the kind and its direct
+    twins, not their twins (a gain like an offset, the offset like healthy, is not healthy:
+    the gain's own trace may be large). Through healthy it is: a gain and an offset that both
+    look healthy look alike.
+    """
     same = {kind}
     if sensor:
-        if hidden[0] and kind in (FaultKind.HEALTHY, FaultKind.OFFSET):
-            same |= {FaultKind.HEALTHY, FaultKind.OFFSET}
-        if hidden[1] and kind in (FaultKind.HEALTHY, FaultKind.GAIN):
-            same |= {FaultKind.HEALTHY, FaultKind.GAIN}
-            if hidden[0]:
-                same |= {FaultKind.OFFSET}
-        return frozenset(same)
-    if hidden[4]:
+        pairs = ((hidden[0], FaultKind.HEALTHY, FaultKind.OFFSET), (hidden[1], FaultKind.HEALTHY, FaultKind.GAIN),
+                 (hidden[6] or (hidden[0] and hidden[1]), FaultKind.OFFSET, FaultKind.GAIN))
+    elif hidden[4]:
         return frozenset(FaultKind)
-    if hidden[2] and kind in (FaultKind.HEALTHY, FaultKind.GAIN):
-        same |= {FaultKind.HEALTHY, FaultKind.GAIN}
-    if hidden[3] and kind in (FaultKind.GAIN, FaultKind.OFFSET):
-        same |= {FaultKind.GAIN, FaultKind.OFFSET}
+    else:
+        pairs = ((hidden[2], FaultKind.HEALTHY, FaultKind.GAIN), (hidden[3], FaultKind.GAIN, FaultKind.OFFSET))
+    for alike, a, b in pairs:
+        if alike and kind in (a, b):
+            same |= {a, b}
     return frozenset(same)
 
 

@@ -62,7 +62,7 @@ JACOBIAN_EVERY = 10                 # samples between evaluations of the dynamic
 WARM_UP_SAMPLES = 60                # three filter time constants before a residual counts
 TORQUE_LEADS = (0, 1)
 RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single",
-                   "misfit")
+                   "misfit", "offset_gain_corr")
 
 
 def is_torque_lead(value: object) -> bool:
@@ -154,7 +154,8 @@ class ResidualFilter:
         valid = (self.samples + np.arange(n)) >= WARM_UP_SAMPLES
         # the filter's own start-up is not the arm's: those samples carry no weight in the fit
         white = self._inv_sigma[None, :, None] * valid[:, None, None]
-        est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :] * valid[:, None])
+        est = self.estimator.update(dq * white, gain_regressor * white, r_m * self._inv_sigma[None, :] * valid[:, None],
+                                    jump * valid[:, None])
         self.samples += n
         self._last_y, self._last_yd, self._last_tau = y_in[-1].copy(), yd_in[-1].copy(), tau_in[-1].copy()
         return ResidualBlock(**{f.name: getattr(est, f.name) for f in fields(SensorEstimates)}, r_m=r_m, jump=jump,

@@ -23,6 +23,15 @@ moves by many of its nominal standard errors. With `misfit_scaling` the estimato
 `misfit` = sqrt(max(1, reduced chi-square)) of the same weighted fit (1 while the model
 holds: healthy, actuator and small sensor faults), by which the z-scores are deflated, so
 a healthy joint beside a failed sensor no longer shows a 100-sigma "offset".
+
+A sensor fault starts with a step of the position stream (an offset's f_b, a gain's
+(lambda - 1) q) while the fit still remembers the healthy samples before it. Fitted through
+that change, the constant-parameter model splits the step between offset and gain for one or
+two time constants: an offset reads as a gain, a gain as an offset, each with a large
+z-score. With `restart_jump` (rad) the fit forgets everything before a sample whose position
+step no velocity explains (residuals.py's `jump`) exceeds it on any joint, so it describes
+the arm since the change; its standard errors return to the prior there and shrink as the
+new samples come in, which observability.py reads as the twins they are meanwhile.
 """
 
 from __future__ import annotations
@@ -43,16 +52,20 @@ class EstimatorConfig:
     gain_prior: float = 0.5                   # prior standard deviation of kappa
     solve_every: int = 10
     misfit_scaling: bool = False              # deflate z-scores by the fit's misfit (models before it: off)
+    restart_jump: float = 0.0                 # rad: forget the past at a larger position step (0: never)
 
     def __post_init__(self) -> None:
         if not (self.time_constant_s > SAMPLE_PERIOD_S and math.isfinite(self.time_constant_s)):
             raise ValueError(f"estimator time constant must exceed one sample, got {self.time_constant_s}")
         if not (self.offset_prior > 0 and self.gain_prior > 0 and self.solve_every >= 1):
             raise ValueError("estimator priors must be > 0 and solve_every >= 1")
+        if not (math.isfinite(self.restart_jump) and self.restart_jump >= 0):
+            raise ValueError(f"estimator restart_jump must be a finite angle >= 0 rad, got {self.restart_jump}")
 
     def to_dict(self) -> dict:
         return {"time_constant_s": self.time_constant_s, "offset_prior": self.offset_prior,
-                "gain_prior": self.gain_prior, "solve_every": self.solve_every, "misfit_scaling": self.misfit_scaling}
+                "gain_prior": self.gain_prior, "solve_every": self.solve_every, "misfit_scaling": self.misfit_scaling,
+                "restart_jump": self.restart_jump}
 
     @classmethod
     def from_dict(cls, d: dict) -> "EstimatorConfig":
@@ -60,7 +73,7 @@ class EstimatorConfig:
         if not isinstance(misfit_scaling, bool):
             raise ValueError(f"estimator misfit_scaling must be true or false, got {misfit_scaling!r}")
         return cls(float(d["time_constant_s"]), float(d["offset_prior"]), float(d["gain_prior"]),
-                   int(d["solve_every"]), misfit_scaling)
+                   int(d["solve_every"]), misfit_scaling, float(d.get("restart_jump", 0.0)))   # before it: never
 
 
 @dataclass
@@ -72,7 +85,12 @@ class SensorEstimates:
     the largest one names the joint, where the joint fit can split a fault between neighbours),
     and `misfit`, the factor every z-score is to be divided by (1 without misfit_scaling; the
     same for all joints, kept per joint so that it travels like the other streams). The
-    standard errors are the fit's information alone: observability.py reads them.
+    standard errors are the fit's information alone: observability.py reads them, with
+    `offset_gain_corr`, the correlation of each joint's own offset and gain estimates. The
+    standard errors are marginal (every other parameter free): whether an offset can be told
+    from SOME gain. With the correlation rho, std * sqrt(1 - rho^2) is the standard error with
+    the joint's other sensor parameter held at zero: whether it can be told from healthy. A
+    joint whose angle barely moves has rho near +-1: its gain reads as an offset.
     """
 
     offset: np.ndarray
@@ -82,6 +100,7 @@ class SensorEstimates:
     offset_single: np.ndarray
     gain_single: np.ndarray
     misfit: np.ndarray
+    offset_gain_corr: np.ndarray
 
 
 class SensorFaultEstimator:
@@ -103,28 +122,32 @@ class SensorFaultEstimator:
         self._rhs = np.zeros(n)
         self._energy = 0.0          # weighted sum of squared residuals
         self._rows = 0.0            # weighted number of residual rows
-        self._held = (np.zeros(n), self._prior_std.copy(), 1.0)
+        self._held = (np.zeros(n), self._prior_std.copy(), 1.0, np.zeros(self.joints))
+        self.restarts = 0           # times the fit forgot its past at a position step
 
-    def update(self, offset_regressor: np.ndarray, gain_regressor: np.ndarray, residual: np.ndarray
-               ) -> SensorEstimates:
-        """Regressors (T, J_residual, J_fault) and the residual (T, J), all whitened."""
+    def update(self, offset_regressor: np.ndarray, gain_regressor: np.ndarray, residual: np.ndarray,
+               jump: np.ndarray | None = None) -> SensorEstimates:
+        """Regressors (T, J_residual, J_fault) and the residual (T, J), all whitened; jump (T, J) rad."""
         t, j = residual.shape
         phi = np.concatenate([offset_regressor, gain_regressor], axis=2)           # (T, J, 2J)
         info = np.einsum("tia,tib->tab", phi, phi).reshape(t, -1)
         rhs = np.einsum("tia,ti->ta", phi, residual)
-        mu = self._mu
-        info, _ = lfilter([1.0], [1.0, -mu], info, axis=0, zi=(mu * self._info.reshape(1, -1)))
-        rhs, _ = lfilter([1.0], [1.0, -mu], rhs, axis=0, zi=(mu * self._rhs)[None, :])
+        restarts = np.zeros(0, dtype=np.int64)
+        if jump is not None and self.config.restart_jump > 0:
+            restarts = np.flatnonzero(np.abs(jump).max(axis=1) > self.config.restart_jump)
+        info = self._decayed_sum(info, self._info.reshape(-1), restarts)
+        rhs = self._decayed_sum(rhs, self._rhs, restarts)
         scaled = self.config.misfit_scaling
         if scaled:
-            energy, _ = lfilter([1.0], [1.0, -mu], np.einsum("ti,ti->t", residual, residual), zi=[mu * self._energy])
+            energy = self._decayed_sum(np.einsum("ti,ti->t", residual, residual), np.array(self._energy), restarts)
             active = j * np.any(residual != 0.0, axis=1)    # warm-up rows carry no weight (residuals.py)
-            rows, _ = lfilter([1.0], [1.0, -mu], active.astype(np.float64), zi=[mu * self._rows])
+            rows = self._decayed_sum(active.astype(np.float64), np.array(self._rows), restarts)
         every = self.config.solve_every
         due = np.flatnonzero((self.samples + np.arange(t)) % every == 0)
         theta = np.empty((t, 2 * j))
         std = np.empty((t, 2 * j))
         misfit = np.empty(t)
+        corr = np.empty((t, j))
         diagonal = info.reshape(t, 2 * j, 2 * j)[:, np.arange(2 * j), np.arange(2 * j)] + np.diag(self._ridge)
         single = rhs / np.sqrt(diagonal)
         if due.size:
@@ -132,6 +155,8 @@ class SensorFaultEstimator:
             cov = np.linalg.inv(fisher + self._ridge)
             solved = np.einsum("kab,kb->ka", cov, rhs[due])
             solved_std = np.sqrt(np.einsum("kaa->ka", cov))
+            own = np.arange(j)
+            solved_corr = cov[:, own, own + j] / (solved_std[:, :j] * solved_std[:, j:])
             solved_misfit = np.ones(due.size)
             if scaled:  # weighted residual sum of squares of the fit: e - 2 theta.b + theta.P.theta
                 rss = energy[due] - 2.0 * np.einsum("ka,ka->k", solved, rhs[due]) \
@@ -139,18 +164,37 @@ class SensorFaultEstimator:
                 dof = np.maximum(rows[due] - 2 * j, 1.0)
                 solved_misfit = np.sqrt(np.maximum(1.0, rss / dof))
         previous = 0
-        held_theta, held_std, held_misfit = self._held
+        held = self._held
+        outputs = (theta, std, misfit, corr)
         for k, row in enumerate(due):  # sample-and-hold between solves
-            theta[previous:row], std[previous:row], misfit[previous:row] = held_theta, held_std, held_misfit
-            held_theta, held_std, held_misfit = solved[k], solved_std[k], solved_misfit[k]
+            for out, value in zip(outputs, held):
+                out[previous:row] = value
+            held = (solved[k], solved_std[k], solved_misfit[k], solved_corr[k])
             previous = row
-        theta[previous:], std[previous:], misfit[previous:] = held_theta, held_std, held_misfit
-        self._held = (held_theta, held_std, held_misfit)
+        for out, value in zip(outputs, held):
+            out[previous:] = value
+        self._held = held
         self._info = info[-1].reshape(2 * j, 2 * j).copy()
         self._rhs = rhs[-1].copy()
         if scaled:
             self._energy, self._rows = float(energy[-1]), float(rows[-1])
         self.samples += t
+        self.restarts += int(restarts.size)
         misfit = np.repeat(misfit[:, None], j, axis=1)
         return SensorEstimates(theta[:, :j], std[:, :j], theta[:, j:], std[:, j:], single[:, :j] / misfit,
-                               single[:, j:] / misfit, misfit)
+                               single[:, j:] / misfit, misfit, corr)
+
+    def _decayed_sum(self, x: np.ndarray, state: np.ndarray, restarts: np.ndarray) -> np.ndarray:
+        """Exponentially weighted running sum of x along time from `state`, forgotten before each restart."""
+        mu = self._mu
+        out = np.empty_like(x)
+        begin, carried = 0, state
+        for end in [*restarts.tolist(), x.shape[0]]:
+            if end > begin:
+                out[begin:end], _ = lfilter([1.0], [1.0, -mu], x[begin:end], axis=0,
+                                            zi=np.reshape(mu * carried, (1, *x.shape[1:])))
+                carried = out[end - 1]
+            if end < x.shape[0]:
+                carried = np.zeros_like(carried)
+            begin = end
+        return out

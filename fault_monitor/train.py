@@ -15,6 +15,7 @@ once, at the end; the figures go into the metadata. Training curves: <out>_train
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -59,12 +60,12 @@ def calibrate_residual_noise(dataset: Dataset, config: ResidualConfig = Residual
 
 
 def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
-                            episodes: int = CALIBRATION_EPISODES) -> ObservabilityConfig:
+                            episodes: int = CALIBRATION_EPISODES, gain_vs_offset: bool = False) -> ObservabilityConfig:
     """Calibrate, per joint, the 99th percentile of |window-mean z-score| of the offset and gain estimates.
 
     On healthy training episodes: what a healthy arm shows beyond white noise (observability.py).
     """
-    config = ObservabilityConfig()
+    config = ObservabilityConfig(gain_vs_offset=gain_vs_offset)
     if spec.kind != "residual":
         return config
     names = tuple(dataset.header.get("joint_names", ()))
@@ -83,11 +84,12 @@ def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
 
 
 def input_spec(dataset: Dataset, kind: str, context: bool, misfit_scaling: bool = False,
-               torque_lead: int | None = None) -> InputSpec:
+               torque_lead: int | None = None, restart_jump_deg: float = 0.0) -> InputSpec:
     joints = len(dataset.header.get("joint_names", ())) or 6
     if kind == "residual":
         torque_lead = (dataset.torque_lead or 0) if torque_lead is None else torque_lead
-        residual = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=misfit_scaling), torque_lead=torque_lead)
+        estimator = EstimatorConfig(misfit_scaling=misfit_scaling, restart_jump=math.radians(restart_jump_deg))
+        residual = ResidualConfig(estimator=estimator, torque_lead=torque_lead)
         return InputSpec(kind="residual", context=context, joints=joints,
                          residual=calibrate_residual_noise(dataset, residual))
     return InputSpec(kind=kind, context=context, joints=joints, fusion=Fusion(mode=kind))
@@ -96,11 +98,11 @@ def input_spec(dataset: Dataset, kind: str, context: bool, misfit_scaling: bool 
 def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = DEFAULT_HOP, kind: str = "residual",
                context: bool = True, config: TrainConfig = TrainConfig(),
                command_dropout: float = DEFAULT_COMMAND_DROPOUT, command: str = "", misfit_scaling: bool = False,
-               torque_lead: int | None = None) -> dict:
+               torque_lead: int | None = None, restart_jump_deg: float = 0.0, gain_vs_offset: bool = False) -> dict:
     """Train, score on the test split, save; returns the metadata written."""
     dataset = Dataset(data)
-    spec = input_spec(dataset, kind, context, misfit_scaling, torque_lead)
-    observability = calibrate_observability(dataset, spec, window)
+    spec = input_spec(dataset, kind, context, misfit_scaling, torque_lead, restart_jump_deg)
+    observability = calibrate_observability(dataset, spec, window, gain_vs_offset=gain_vs_offset)
     windows = build_windows(dataset, window, hop, spec, split_seed=config.seed,
                             command_dropout=command_dropout if kind == "residual" else 0.0,
                             observability=observability)
@@ -129,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--torque-lead", type=int, choices=TORQUE_LEADS, default=None,
                         help="samples by which the effort stream leads the state it drives (residuals.py; default: "
                         "what the dataset's calibrations were identified with)")
+    parser.add_argument("--restart-jump-deg", type=float, default=0.0,
+                        help="the sensor estimator forgets its past at a position step above this (degrees; 0: "
+                        "never; sensor_estimator.py)")
+    parser.add_argument("--gain-vs-offset", action=argparse.BooleanOptionalAction, default=False,
+                        help="observability: sensor offset and gain each against healthy and against each other "
+                        "(default off: the marginal rule, the shipped model's; observability.py)")
     defaults = TrainConfig()
     for name, value in defaults.to_dict().items():
         if name == "progress":
@@ -139,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--window must be a positive multiple of 256, got {args.window}")
     if not 0.0 <= args.command_dropout < 1.0:
         parser.error("--command-dropout must lie in [0, 1)")
+    if not (math.isfinite(args.restart_jump_deg) and args.restart_jump_deg >= 0):
+        parser.error(f"--restart-jump-deg must be a finite angle >= 0, got {args.restart_jump_deg}")
     try:
         config = TrainConfig(**{k: getattr(args, k) for k in defaults.to_dict() if k != "progress"})
     except TrainConfigError as exc:
@@ -147,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
         prepare_file(args.out, "--out")   # before the training, not after it
         meta = train_dcnn(args.data, args.out, args.window, args.hop, args.kind, args.context, config,
                           args.command_dropout, command="train " + " ".join(sys.argv[1:] if argv is None else argv),
-                          misfit_scaling=args.misfit_scaling, torque_lead=args.torque_lead)
+                          misfit_scaling=args.misfit_scaling, torque_lead=args.torque_lead,
+                          restart_jump_deg=args.restart_jump_deg, gain_vs_offset=args.gain_vs_offset)
     except (DatasetError, FloatingPointError, ValueError) as exc:   # OutputPathError is a ValueError
         print(f"train: {exc}", file=sys.stderr)
         return 2

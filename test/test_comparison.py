@@ -23,6 +23,7 @@ from fault_monitor.comparison.store import WindowStore
 from fault_monitor.dataset import append_index, write_episode, write_header
 from fault_monitor.labels import CODES
 from fault_monitor.metrics import ceiling
+from fault_monitor.observability import HIDDEN_MODES
 from sim_joint.generate_dataset import simulate
 from sim_joint.protocols import paper_episodes
 from sim_joint.robot import JOINT_NAMES
@@ -82,8 +83,9 @@ def test_a_changed_recipe_is_not_served_from_the_cache(settings, store):
 
 def test_figures_and_the_ceiling_of_twins():
     truth = np.array([1, 1, 9, 9, 0, 0])          # F2 F2 F10 F10 F1 F1
-    hidden = np.zeros((6, 6), dtype=bool)
-    hidden[0] = [True, False, False, False, False, True]   # the first F2 is hidden: a twin of F10
+    hidden = np.zeros((6, len(HIDDEN_MODES)), dtype=bool)
+    hidden[0, [HIDDEN_MODES.index("sensor_offset"), HIDDEN_MODES.index("sensor_offset_after_onset")]] = True
+    # the first F2 is hidden: a twin of F10
     predicted = np.array([9, 1, 9, 9, 0, 2])
     f = figures(truth, predicted, hidden)
     assert f["accuracy"] == pytest.approx(4 / 6)

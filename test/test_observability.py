@@ -46,6 +46,20 @@ def test_hidden_gain_and_no_commands():
     assert codes(ambiguity_set(get_label("F3"), h)) == ["F3"]      # a frozen encoder is always visible
 
 
+def test_a_gain_like_an_offset_makes_gain_offset_twins_not_healthy_ones():
+    h = hidden("sensor_gain_vs_offset")
+    assert codes(ambiguity_set(get_label("F1"), h)) == ["F1", "F2"]
+    assert codes(ambiguity_set(get_label("F2"), h)) == ["F1", "F2"]
+    assert codes(ambiguity_set(get_label("F9"), h)) == ["F8", "F9"]
+    assert codes(ambiguity_set(get_label("F10"), h)) == ["F10"]
+    assert codes(ambiguity_set(get_label("F5"), h)) == ["F5"]           # no label has a sensor offset and actuator gain
+    assert canonical(get_label("F1"), h) is get_label("F2") and canonical(get_label("F9"), h) is get_label("F8")
+    # twins of twins are not twins: a gain like an offset, the smallest offset like healthy
+    both = hidden("sensor_gain_vs_offset", "sensor_offset")
+    assert codes(ambiguity_set(get_label("F1"), both)) == ["F1", "F2"]
+    assert codes(ambiguity_set(get_label("F2"), both)) == ["F1", "F10", "F2"]
+
+
 def test_set_masks_match_ambiguity_sets():
     labels = np.array([get_label("F2").index, get_label("F6").index, get_label("F10").index])
     h = np.stack([hidden("sensor_offset")] * 3)
@@ -94,3 +108,55 @@ def test_hidden_share_by_joint_counts_windows_with_twins():
     assert table["b"]["F6"] == 0.0
     text = hidden_share_table(table)
     assert "| a | – | 67 | –" in text and text.count("\n") == 3
+
+
+def signals_with(offset_std, gain_std, corr, length=64):
+    """Own-joint signals of one window with these estimator standard errors and correlation, nothing else."""
+    from fault_monitor.observability import SIGNAL
+
+    out = np.zeros((1, len(SIGNAL), length), dtype=np.float32)
+    out[0, SIGNAL["tau_cmd"]] = np.linspace(-5.0, 5.0, length)
+    out[0, SIGNAL["offset_std"]], out[0, SIGNAL["gain_std"]] = offset_std, gain_std
+    out[0, SIGNAL["offset_gain_corr"]] = corr
+    return out
+
+
+def test_correlated_estimates_hide_gain_from_offset_but_not_from_healthy():
+    """Marginal standard errors decide gain vs offset; with the other held at zero, each vs healthy."""
+    config = ObservabilityConfig(gain_vs_offset=True)
+    # gain_std 0.03: 3 sigma is 0.09 > kappa_min, but with rho 0.99 the gain alone has 0.03 * 0.14
+    flags = hidden_modes(signals_with(0.001, 0.03, 0.99), np.array([2]), True, config)[0]
+    assert flags[MODE["sensor_gain_vs_offset"]] and not flags[MODE["sensor_gain"]]
+    assert not flags[MODE["sensor_offset"]]
+    uncorrelated = hidden_modes(signals_with(0.001, 0.03, 0.0), np.array([2]), True, config)[0]
+    assert uncorrelated[MODE["sensor_gain"]] and uncorrelated[MODE["sensor_gain_vs_offset"]]
+    # with the true sizes: a large gain is told from an offset where the smallest would not be
+    sizes = np.array([[0.0, 0.5, 0.0]])   # kappa 0.5 > 3 x 0.03
+    assert not hidden_modes(signals_with(0.001, 0.03, 0.99), np.array([2]), True, config, sizes)[0][
+        MODE["sensor_gain_vs_offset"]]
+    # an offset's twin gain: its own size against the offset's marginal standard error
+    offset = np.array([[0.02, 0.0, 0.0]])
+    assert hidden_modes(signals_with(0.01, 0.001, 0.99), np.array([2]), True, config, offset)[0][
+        MODE["sensor_gain_vs_offset"]]
+    assert not hidden_modes(signals_with(0.001, 0.001, 0.99), np.array([2]), True, config, offset)[0][
+        MODE["sensor_gain_vs_offset"]]
+
+
+def test_models_before_the_gain_offset_rule_keep_their_marginal_rule():
+    """Old metadata has no gain_vs_offset: read as off, the correlation ignored, no gain-offset twins."""
+    old = ObservabilityConfig(gain_vs_offset=True).to_dict()
+    assert ObservabilityConfig.from_dict(old).gain_vs_offset is True
+    del old["gain_vs_offset"]
+    config = ObservabilityConfig.from_dict(old)
+    assert config.gain_vs_offset is False and ObservabilityConfig().gain_vs_offset is False   # the shipped rule
+    flags = hidden_modes(signals_with(0.001, 0.03, 0.99), np.array([2]), True, config)[0]
+    assert flags[MODE["sensor_gain"]] and not flags[MODE["sensor_gain_vs_offset"]]
+    old["gain_vs_offset"] = "yes"
+    with pytest.raises(ValueError, match="gain_vs_offset must be true or false, got 'yes'"):
+        ObservabilityConfig.from_dict(old)
+
+
+def test_a_gain_and_an_offset_that_both_look_healthy_look_alike():
+    h = hidden("sensor_offset", "sensor_gain")
+    assert codes(ambiguity_set(get_label("F2"), h)) == ["F1", "F10", "F2"]
+    assert codes(ambiguity_set(get_label("F1"), h)) == ["F1", "F10", "F2"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fault_monitor.labels import get_label
-from fault_monitor.residuals import WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
+from fault_monitor.residuals import RESIDUAL_FIELDS, WARM_UP_SAMPLES, ResidualConfig, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
 from fault_monitor.sensor_estimator import EstimatorConfig
 from sim_joint.faults import nominal_fault
@@ -24,6 +24,7 @@ def robot():
 
 MISFIT_SCALED = ResidualConfig(estimator=EstimatorConfig(misfit_scaling=True))
 TORQUE_LEAD = ResidualConfig(torque_lead=1)
+RESTARTING = ResidualConfig(estimator=EstimatorConfig(restart_jump=math.radians(0.1)))
 
 
 def run(robot, code=None, joint=0, seed=1, config=ResidualConfig()):
@@ -33,14 +34,14 @@ def run(robot, code=None, joint=0, seed=1, config=ResidualConfig()):
     return out, ResidualFilter(robot, config).process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
 
 
-@pytest.mark.parametrize("config", [ResidualConfig(), MISFIT_SCALED, TORQUE_LEAD],
-                         ids=["plain", "misfit_scaled", "torque_lead"])
+@pytest.mark.parametrize("config", [ResidualConfig(), MISFIT_SCALED, TORQUE_LEAD, RESTARTING],
+                         ids=["plain", "misfit_scaled", "torque_lead", "restarting"])
 def test_blocks_of_any_size_give_the_same_residuals(robot, config):
     out, whole = run(robot, "F3", 2, config=config)
     f = ResidualFilter(robot, config)
     parts = [f.process(out["q_sensor"][s:s + 37], out["v_sensor"][s:s + 37], out["tau_meas"][s:s + 37])
              for s in range(0, 5000, 37)]
-    for name in ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single", "misfit"):
+    for name in RESIDUAL_FIELDS:
         assert np.array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name)), name
     assert not whole.valid[:WARM_UP_SAMPLES].any() and whole.valid[WARM_UP_SAMPLES:].all()
 
@@ -156,3 +157,31 @@ def test_torque_lead_travels_in_the_model_metadata_and_older_models_read_as_zero
                         (True, "an integer number of samples, got True")):
         with pytest.raises(ValueError, match=reason):
             ResidualConfig.from_dict(older | {"torque_lead": bad})
+
+
+@pytest.mark.parametrize("code", [None, "F2", "F1"])
+def test_the_fit_forgets_its_past_at_a_sensor_step_only(robot, code):
+    """With restart_jump: one restart at a sensor fault's onset step, none on a healthy arm or without it."""
+    out, _ = run(robot, code, 1)
+    for config, expected in ((ResidualConfig(), 0), (RESTARTING, 0 if code is None else 1)):
+        f = ResidualFilter(robot, config)
+        b = f.process(out["q_sensor"], out["v_sensor"], out["tau_meas"])
+        assert f.estimator.restarts == expected
+    if code is not None:   # right after the step the fit knows only the samples since it: the prior's spread
+        assert b.offset_std[ONSET + 1, 1] > 10 * b.offset_std[ONSET - 1, 1]
+
+
+def test_restart_jump_travels_in_the_model_metadata_and_older_models_never_restart():
+    config = RESTARTING.to_dict()
+    assert ResidualConfig.from_dict(config).estimator.restart_jump == pytest.approx(math.radians(0.1))
+    del config["estimator"]["restart_jump"]
+    assert ResidualConfig.from_dict(config).estimator.restart_jump == 0.0
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="restart_jump must be a finite angle >= 0 rad"):
+            EstimatorConfig(restart_jump=bad)
+
+
+def test_the_offset_gain_correlation_is_a_correlation(robot):
+    _, b = run(robot, "F2", 2)
+    corr = b.offset_gain_corr[WARM_UP_SAMPLES + 10:]
+    assert np.all(np.abs(corr) <= 1.0) and np.abs(corr).max() > 0.5

@@ -6,7 +6,7 @@ import numpy as np
 
 from fault_monitor.labels import get_label
 from fault_monitor.observability import HIDDEN_MODES
-from fault_monitor.pipeline.tracker import (JUMP_HOLD, JUMP_MEMORY_NS, MALFUNCTION_HOLD, NEIGHBOUR_HOLD,
+from fault_monitor.pipeline.tracker import (JUMP_HOLD, JUMP_MEMORY_NS, LIMP_HOLD, MALFUNCTION_HOLD, NEIGHBOUR_HOLD,
                                             NEIGHBOUR_HOLD_NS, RECOVERY_NS, Tracker)
 from fault_monitor.verdict import JointVerdict, Level, State
 
@@ -195,6 +195,23 @@ def test_a_sensor_only_claim_beside_a_labelled_sensor_fault_must_persist():
     assert d[1].label is get_label("F10") and d[1].held_by == 0   # held while joint 0's label explains it ...
     d = feed_arm(t, [("F10", "F2")] * 3, start=19 + 2 * steps)    # ... and labelled once that label has ended
     assert d[0].label is get_label("F10") and d[1].label is get_label("F2") and d[1].held_by is None
+
+
+def test_a_sensor_only_claim_beside_a_limp_actuator_is_held_unless_its_reading_stepped():
+    """bench_monitor (a candidate with the estimator's restart): a shoulder F1 1.3 s into a foreArm F7."""
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    d = feed_arm(t, [("F7", "F10")] * 3, start=3)                 # joint 0: a limp actuator, labelled
+    assert d[0].label is get_label("F7")
+    d = feed_arm(t, [("F7", "F1")] * 60, start=6)                 # 3 s of sensor-gain claims beside it
+    assert d[1].label is get_label("F10") and d[1].held_by == 0 and d[1].held_because == LIMP_HOLD
+    d = feed_arm(t, [("F7", "F4")] * 3, start=66)                 # an actuator claim is not held by it
+    assert d[1].label is get_label("F4") and d[1].held_by is None
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    feed_arm(t, [("F7", "F10")] * 3, start=3)
+    d = feed_arm(t, [("F7", "F2")] * 3, start=6, jumps=[0.0, JUMP])   # its own step: a sensor fault of its own
+    assert d[1].label is get_label("F2") and d[1].held_by is None
 
 
 def test_a_persisting_claim_with_its_own_step_is_labelled_after_the_hold():

@@ -27,6 +27,7 @@ from fault_monitor.comparison.scores import prediction_figures
 from fault_monitor.comparison.settings import (NEW_INPUT, PROTOCOL_HOP, QUICK_TEST_WINDOWS, THREADS, Settings,
                                                command_line, load_average, machine, utc_now)
 from fault_monitor.comparison.store import WindowStore, digest
+from fault_monitor.observability import HIDDEN_MODES
 from fault_monitor.train import DEFAULT_WINDOW
 from fault_monitor.windows import WindowSet
 
@@ -56,7 +57,11 @@ class Run:
 
     def predictions(self) -> dict[str, np.ndarray]:
         with np.load(self.directory / "test_predictions.npz") as z:
-            return {k: z[k] for k in z.files}
+            out = {k: z[k] for k in z.files}
+        hidden = out.get("hidden")
+        if hidden is not None and hidden.shape[1] < len(HIDDEN_MODES):   # cached before a mode existed: not hidden
+            out["hidden"] = np.pad(hidden, ((0, 0), (0, len(HIDDEN_MODES) - hidden.shape[1])))
+        return out
 
 
 def load_run(settings: Settings, protocol: str, name: str) -> Run | None:

@@ -48,8 +48,13 @@ fault while
     same hop as the faulty joint's, or whose claim comes after its label lapsed. Every joint's
     jumps of a hop are noted (`note_jumps`) before any joint's label is decided, so the
     joints' order does not matter.
-A sensor-only claim that outlasts NEIGHBOUR_HOLD_NS stays held, by either of the last two
-holds, while the explaining joint is still labelled with its sensor gain or offset and this
+  - the new fault is a sensor gain or offset alone, another joint is labelled with an actuator
+    malfunction (F7: a limp joint sags, the controllers of the others fight it, and the model
+    error of that motion enters every joint's sensor fit), and this joint's reading has not
+    jumped since JUMP_MEMORY_NS before its windows began to agree: a sensor fault of its own
+    would have begun with a step (bench_monitor: a shoulder F1 claimed 1.3 s into a foreArm F7).
+A sensor-only claim that outlasts NEIGHBOUR_HOLD_NS stays held, by either of the neighbour and
+jump holds, while the explaining joint is still labelled with its sensor gain or offset and this
 joint's reading has not jumped since JUMP_MEMORY_NS before the claim began: the coupling can
 share a fault with a neighbour for as long as the fault lasts (bench_monitor at alpha 0.25:
 neighbours' F2 claims that outlasted NEIGHBOUR_HOLD_NS, each beside that fault's label).
@@ -90,6 +95,7 @@ JUMP_MEMORY_NS = 5_000_000_000
 MALFUNCTION_HOLD = "had a sensor malfunction"
 NEIGHBOUR_HOLD = "has a sensor fault that can explain it"
 JUMP_HOLD = "had a sensor onset (a position jump) that can explain it"
+LIMP_HOLD = "has an actuator malfunction that can explain it"
 
 
 @dataclass
@@ -227,6 +233,9 @@ class Tracker:
             if k != j and t.sensor_fault is not None and t.sensor_fault[0] < run_since_ns <= t.sensor_fault[1] \
                     and holds(t):
                 return k, NEIGHBOUR_HOLD
+        for k, t in enumerate(self.tracks):   # a limp actuator: the arm sags and every joint's fit is disturbed
+            if k != j and t.current is not None and t.current.actuator is FaultKind.MALFUNCTION and not own_onset:
+                return k, LIMP_HOLD
         own_latest = own_jumps[-1] if own_jumps else None
         for k, t in enumerate(self.tracks):   # another joint's reading stepped, this one's did not since
             if k != j and any(0 <= run_since_ns - at < JUMP_MEMORY_NS and (own_latest is None or own_latest < at)

@@ -26,6 +26,7 @@ from fault_monitor.verdict import JointVerdict, Level
 MODEL_RATE_HZ = 1000.0
 TWINS = {"sensor_offset_after_onset": "F2 reads as F10 and F8 as F6 once the onset has passed",
          "sensor_gain": "F1 reads as F10, F5 as F4, F9 as F6 (too little motion)",
+         "sensor_gain_vs_offset": "F1 reads as F2 and F9 as F8 (the angle barely moves)",
          "actuator_gain": "F4 reads as F10 (no torque demanded)",
          "actuator_gain_vs_offset": "F4 reads as F6 (constant torque)",
          "actuator": "no actuator diagnosis (no /joint_commands)"}
