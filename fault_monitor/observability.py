@@ -13,8 +13,8 @@ correlation rho of the joint's own offset and gain estimates:
 - sensor gain vs healthy: the same with the gain's standard error and kappa_min (a slow,
   small motion): F1 reads as F10, F5 as F4, F9 as F6.
 - sensor gain vs offset (only with `gain_vs_offset`): a gain error (lambda - 1) q is an
-  offset while q barely moves in the window. The marginal standard error is the one that separates them: a gain is told
-  from every offset when kappa > z gain_std, an offset from every gain when
+  offset while q barely moves in the window. The marginal standard error separates them: a
+  gain is told from every offset when kappa > z gain_std, an offset from every gain when
   |f_b| > z offset_std. Otherwise F1 reads as F2 and F9 as F8 (and back); no position jump
   helps, since both faults start with one.
 - actuator gain (r_a = (rho - 1) tau_cmd): hidden when (1 - rho_max) RMS(tau_cmd) is below
