@@ -28,10 +28,10 @@ A sensor fault starts with a step of the position stream (an offset's f_b, a gai
 (lambda - 1) q) while the fit still remembers the healthy samples before it. Fitted through
 that change, the constant-parameter model can split the step between offset and gain for one
 or two time constants: an offset may read as a gain, a gain as an offset, with large z-scores
-(bench/bench_sensor_onset.py counts how often). With `restart_jump` (rad) the fit forgets everything before a sample whose position
-step no velocity explains (residuals.py's `jump`) exceeds it on any joint, so it describes
-the arm since the change; its standard errors return to the prior there and shrink as the
-new samples come in, which observability.py reads as the twins they are meanwhile.
+(bench/bench_sensor_onset.py counts how often). With `restart_jump` (rad) the fit forgets
+everything before a sample whose position step no velocity explains (residuals.py's `jump`)
+exceeds it on any joint, so it describes the arm since the change; its standard errors
+return to the prior there and shrink as the new samples come in.
 """
 
 from __future__ import annotations
