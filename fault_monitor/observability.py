@@ -46,7 +46,8 @@ SIGNAL = {"r_a": 0, "tau_cmd": 1, "delta_sensor": 2, "jump": 3, "r_m": 4, "offse
 _RANK = {FaultKind.HEALTHY: 0, FaultKind.OFFSET: 1, FaultKind.GAIN: 2, FaultKind.MALFUNCTION: 3}
 HIDDEN_MODES = ("sensor_offset", "sensor_gain", "actuator_gain", "actuator_gain_vs_offset", "actuator",
                 "sensor_offset_after_onset",   # hidden once the onset has left the window
-                "sensor_gain_vs_offset")
+                "sensor_gain_vs_offset",
+                "sensor_offset_largest")       # even the largest offset (offset_max) is hidden, no onset
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,7 @@ class ObservabilityConfig:
 
     z: float = 3.0
     offset_min: float = math.radians(1.0)           # rad
+    offset_max: float = math.radians(3.0)           # rad: the fault model's largest offset
     kappa_min: float = 1.0 / 0.95 - 1.0             # sensor gain 0.95
     actuator_gain_min: float = 0.10                 # rho 0.90
     torque_noise: tuple[float, ...] = (0.05, 0.05, 0.05, 0.02, 0.02, 0.02)   # N m per sample
@@ -71,7 +73,7 @@ class ObservabilityConfig:
     gain_vs_offset: bool = False
 
     def to_dict(self) -> dict:
-        return {"z": self.z, "offset_min": self.offset_min, "kappa_min": self.kappa_min,
+        return {"z": self.z, "offset_min": self.offset_min, "offset_max": self.offset_max, "kappa_min": self.kappa_min,
                 "actuator_gain_min": self.actuator_gain_min, "torque_noise": list(self.torque_noise),
                 "jump_threshold": self.jump_threshold, "offset_floor": list(self.offset_floor),
                 "gain_floor": list(self.gain_floor), "gain_vs_offset": self.gain_vs_offset}
@@ -82,7 +84,8 @@ class ObservabilityConfig:
         gain_vs_offset = d.get("gain_vs_offset", False)      # models before it: off
         if not isinstance(gain_vs_offset, bool):
             raise ValueError(f"observability gain_vs_offset must be true or false, got {gain_vs_offset!r}")
-        return cls(float(d["z"]), float(d["offset_min"]), float(d["kappa_min"]), float(d["actuator_gain_min"]),
+        return cls(float(d["z"]), float(d["offset_min"]), float(d.get("offset_max", math.radians(3.0))),
+                   float(d["kappa_min"]), float(d["actuator_gain_min"]),
                    tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]),
                    tuple(float(x) for x in d.get("offset_floor", (0.0,) * joints)),
                    tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)), gain_vs_offset)
@@ -90,7 +93,7 @@ class ObservabilityConfig:
 
 def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | bool,
                  config: ObservabilityConfig, sizes: np.ndarray | None = None) -> np.ndarray:
-    """(B, 7) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
+    """(B, 8) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
 
     `sizes` (B, 3): the window's true fault sizes |f_b| (rad), kappa, 1 - rho where known
     (training and evaluation: is THIS fault visible?); otherwise the smallest fault of each
@@ -119,7 +122,9 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
     out = np.zeros((signals.shape[0], len(HIDDEN_MODES)), dtype=bool)
     offset_z = np.maximum(config.z, np.asarray(config.offset_floor)[joint])
     gain_z = np.maximum(config.z, np.asarray(config.gain_floor)[joint])
-    out[:, 5] = (offset_std * alone).mean(axis=-1) * offset_z > offset_min
+    offset_error = (offset_std * alone).mean(axis=-1) * offset_z
+    out[:, 5] = offset_error > offset_min
+    out[:, 7] = (offset_error > config.offset_max) & ~jumped
     out[:, 0] = out[:, 5] & ~jumped
     out[:, 1] = ((gain_std * alone).mean(axis=-1) * gain_z > kappa_min) & ~jumped
     out[:, 2] = present & (gain_min * rms < bound)

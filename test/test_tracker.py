@@ -79,6 +79,17 @@ def test_an_offset_seen_at_its_onset_is_latched_where_it_then_hides():
     assert all(x.label is get_label("F2") and x.latched for x in d)
 
 
+def test_an_offset_claim_where_no_offset_of_the_fault_model_could_show_reads_as_its_healthy_twin():
+    """bench_mismatch (the restart lead): healthy wrist3 joints called F2 where the offset cannot show."""
+    t = Tracker(1, debounce=3, confidence_threshold=0.6)
+    blind = hidden("sensor_offset", "sensor_offset_after_onset", "sensor_offset_largest")
+    d = feed(t, ["F2"] * 10 + ["F8"] * 10, blind)
+    assert all(x.label is get_label("F10") for x in d[3:10]) and d[-1].label is get_label("F6")
+    assert d[0].raw is get_label("F2")                                # the window's own word stays visible
+    d = feed(t, ["F2"] * 3, SHOULDER, start=20)                       # only the smallest offset hidden: labelled
+    assert d[-1].label is get_label("F2")
+
+
 def test_the_latch_clears_when_the_offset_goes_away():
     t = Tracker(1, debounce=3, confidence_threshold=0.6)
     feed(t, ["F2", "F2", "F2"], ONSET, jump=JUMP)

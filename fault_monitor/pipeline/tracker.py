@@ -21,6 +21,11 @@ It never latches an offset within RECOVERY_NS (3 s) of a sensor-malfunction labe
 encoder that recovers jumps to the joint's true position, which looks like an offset's onset
 and is not one.
 
+A window that says a sensor offset (F2, F8) where even the fault model's largest offset would
+stay hidden and no onset is in it (`sensor_offset_largest`) counts as its healthy twin (F10,
+F6): no offset could have shown there (bench_mismatch: a candidate's healthy wrist3 joints
+called F2 under model error). Its own word stays in `raw`.
+
 Holds: evidence another joint's fault explains. A joint's label does not change to a new
 fault while
   - any other joint is labelled with a sensor malfunction (a frozen or wild encoder: the
@@ -79,7 +84,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fault_monitor.labels import HEALTHY, LABELS, FaultKind, FaultLabel
-from fault_monitor.observability import ambiguity_set, canonical
+from fault_monitor.observability import HIDDEN_MODES, ambiguity_set, canonical
 from fault_monitor.verdict import State
 
 
@@ -92,6 +97,7 @@ NEIGHBOUR_HOLD_NS = 1_500_000_000
 # A neighbour's claim came up to 2.9 s after the faulty joint's onset step (bench_monitor: a foreArm F2
 # whose label lapsed, upperArm claiming it after the lapse).
 JUMP_MEMORY_NS = 5_000_000_000
+OFFSET_LARGEST = HIDDEN_MODES.index("sensor_offset_largest")
 MALFUNCTION_HOLD = "had a sensor malfunction"
 NEIGHBOUR_HOLD = "has a sensor fault that can explain it"
 JUMP_HOLD = "had a sensor onset (a position jump) that can explain it"
@@ -177,6 +183,8 @@ class Tracker:
         if track.latched is not None and confident:
             if raw is canonical(track.latched, hidden) or raw is track.latched:
                 said = track.latched   # the window agrees with the latch (it cannot see the offset)
+        elif raw.sensor is FaultKind.OFFSET and hidden[OFFSET_LARGEST]:
+            said = canonical(raw, hidden)   # no offset of the fault model could show here: its healthy twin
         if confident and said is track.candidate and track.run > 0:
             track.run += 1
         elif confident:
