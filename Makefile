@@ -87,8 +87,10 @@ compare: $(STAMP) $(COMPARE_GENERALIZATION)/dataset.json
 	$(BIN)/python bench/offset_evidence.py --generalization-data $(COMPARE_GENERALIZATION)
 
 # Reproduce the shipped model (models/dcnn.pt, models/dcnn.json, models/dcnn_training.png): the recipe, then
-# its class-wise powers (README, "The operating point").
-MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0
+# its class-wise powers (README, "The operating point"). The sensor fit's restart at an onset step
+# (--restart-jump-deg 0.1) is in the recipe since 2026-12-24; the leads built from MODEL_ARGS before
+# that (seed%, the torque and data-scale leads) were measured without it (README says which).
+MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0 --restart-jump-deg 0.1
 CLASS_ALPHA := F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.75 F9=0.25 F10=0.75
 model: $(STAMP) $(GENERALIZATION)
 	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)

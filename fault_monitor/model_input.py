@@ -38,6 +38,7 @@ RESIDUAL_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std
                     "offset_single", "gain_single", "frozen", "offset_gain_corr")
 # Read by observability.py only, never by the classifier (models before them keep their input).
 OBSERVABILITY_SIGNALS = ("offset_gain_corr",)
+_SIGNAL_AT = {name: i for i, name in enumerate(RESIDUAL_SIGNALS)}
 CLASSIFIER_SIGNALS = tuple(name for name in RESIDUAL_SIGNALS if name not in OBSERVABILITY_SIGNALS)
 COMMAND_SIGNALS = ("r_a", "tau_cmd", "delta_sensor")       # undefined without /joint_commands
 TARGET_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std", "offset_z", "gain_z")
@@ -114,18 +115,15 @@ class InputSpec:
         shape = streams["q_sensor"].shape
         if out is None:
             out = np.empty(shape[:-1] + (len(RESIDUAL_SIGNALS), shape[-1]), dtype=np.float32)
-        tau_meas, tau_cmd = streams["tau_meas"], streams["tau_cmd"]
-        out[..., 0, :] = tau_meas - tau_cmd
-        out[..., 1, :] = tau_cmd
-        out[..., 2, :] = streams["q_sensor"] - streams["q_ref"]
-        for c, name in enumerate(("jump", "r_m", "offset_std", "gain_std"), start=3):
-            out[..., c, :] = streams[name]
-        out[..., 7, :] = streams["offset"] / (streams["offset_std"] * streams["misfit"])
-        out[..., 8, :] = streams["gain"] / (streams["gain_std"] * streams["misfit"])
-        out[..., 9, :] = streams["offset_single"]
-        out[..., 10, :] = streams["gain_single"]
-        out[..., 11, :] = streams["v_sensor"] == 0.0   # a frozen encoder's velocity is exactly zero
-        out[..., 12, :] = streams["offset_gain_corr"]
+        at = _SIGNAL_AT
+        out[..., at["r_a"], :] = streams["tau_meas"] - streams["tau_cmd"]
+        out[..., at["delta_sensor"], :] = streams["q_sensor"] - streams["q_ref"]
+        for name in ("tau_cmd", "jump", "r_m", "offset_std", "gain_std", "offset_single", "gain_single",
+                     "offset_gain_corr"):
+            out[..., at[name], :] = streams[name]
+        out[..., at["offset_z"], :] = streams["offset"] / (streams["offset_std"] * streams["misfit"])
+        out[..., at["gain_z"], :] = streams["gain"] / (streams["gain_std"] * streams["misfit"])
+        out[..., at["frozen"], :] = streams["v_sensor"] == 0.0   # a frozen encoder's velocity is exactly zero
         return out
 
     # -- stage 2 ------------------------------------------------------------------------

@@ -17,6 +17,11 @@ correlation rho of the joint's own offset and gain estimates:
   gain is told from every offset when kappa > z gain_std, an offset from every gain when
   |f_b| > z offset_std. Otherwise F1 reads as F2 and F9 as F8 (and back); no position jump
   helps, since both faults start with one.
+- sensor offset ruled out (only with `offset_rule_out`; read by the tracker alone, not a
+  twin): no onset in the window and the window's offset estimate, plus its margin, stays
+  below offset_min. The data exclude every offset of the fault model, whatever the network
+  says. It needs an estimate that restarts at an onset (sensor_estimator.py `restart_jump`):
+  a fit through the onset keeps the healthy past and reads a real offset small for seconds.
 - actuator gain (r_a = (rho - 1) tau_cmd): hidden when (1 - rho_max) RMS(tau_cmd) is below
   z torque-noise standard errors over the window (no torque demanded); told from an offset
   only when tau_cmd varies: (1 - rho_max) std(tau_cmd) against the same bound.
@@ -47,7 +52,10 @@ _RANK = {FaultKind.HEALTHY: 0, FaultKind.OFFSET: 1, FaultKind.GAIN: 2, FaultKind
 HIDDEN_MODES = ("sensor_offset", "sensor_gain", "actuator_gain", "actuator_gain_vs_offset", "actuator",
                 "sensor_offset_after_onset",   # hidden once the onset has left the window
                 "sensor_gain_vs_offset",
-                "sensor_offset_largest")       # even the largest offset (offset_max) is hidden, no onset
+                "sensor_offset_largest",       # even the largest offset (offset_max) is hidden, no onset
+                "sensor_offset_ruled_out")     # the estimate excludes every offset of the fault model, no onset
+# sensor_offset_largest and sensor_offset_ruled_out make no twins (_component_class): the tracker reads them.
+MODE = {name: i for i, name in enumerate(HIDDEN_MODES)}
 
 
 @dataclass(frozen=True)
@@ -71,29 +79,35 @@ class ObservabilityConfig:
     # against healthy alone, no gain-offset twins. On, trained labels made healthy arms under
     # model error read as F2 (README, "The sensor fit through an onset"): an option, not the default.
     gain_vs_offset: bool = False
+    # Where the estimate excludes every offset of the fault model, an offset claim counts as its
+    # healthy twin (tracker.py). Off for models whose estimator fits through an onset (before
+    # `restart_jump`) or deflates its z-scores by the misfit: their estimate is not the offset.
+    offset_rule_out: bool = False
 
     def to_dict(self) -> dict:
         return {"z": self.z, "offset_min": self.offset_min, "offset_max": self.offset_max, "kappa_min": self.kappa_min,
                 "actuator_gain_min": self.actuator_gain_min, "torque_noise": list(self.torque_noise),
                 "jump_threshold": self.jump_threshold, "offset_floor": list(self.offset_floor),
-                "gain_floor": list(self.gain_floor), "gain_vs_offset": self.gain_vs_offset}
+                "gain_floor": list(self.gain_floor), "gain_vs_offset": self.gain_vs_offset,
+                "offset_rule_out": self.offset_rule_out}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ObservabilityConfig":
         joints = len(d["torque_noise"])
-        gain_vs_offset = d.get("gain_vs_offset", False)      # models before it: off
-        if not isinstance(gain_vs_offset, bool):
-            raise ValueError(f"observability gain_vs_offset must be true or false, got {gain_vs_offset!r}")
+        flags = {name: d.get(name, False) for name in ("gain_vs_offset", "offset_rule_out")}   # models before: off
+        for name, value in flags.items():
+            if not isinstance(value, bool):
+                raise ValueError(f"observability {name} must be true or false, got {value!r}")
         return cls(float(d["z"]), float(d["offset_min"]), float(d.get("offset_max", math.radians(3.0))),
                    float(d["kappa_min"]), float(d["actuator_gain_min"]),
                    tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]),
                    tuple(float(x) for x in d.get("offset_floor", (0.0,) * joints)),
-                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)), gain_vs_offset)
+                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)), **flags)
 
 
 def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | bool,
                  config: ObservabilityConfig, sizes: np.ndarray | None = None) -> np.ndarray:
-    """(B, 8) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
+    """(B, 9) bool per HIDDEN_MODES for windows: signals (B, C, T) of each window's own joint.
 
     `sizes` (B, 3): the window's true fault sizes |f_b| (rad), kappa, 1 - rho where known
     (training and evaluation: is THIS fault visible?); otherwise the smallest fault of each
@@ -123,17 +137,22 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
     offset_z = np.maximum(config.z, np.asarray(config.offset_floor)[joint])
     gain_z = np.maximum(config.z, np.asarray(config.gain_floor)[joint])
     offset_error = (offset_std * alone).mean(axis=-1) * offset_z
-    out[:, 5] = offset_error > offset_min
-    out[:, 7] = (offset_error > config.offset_max) & ~jumped
-    out[:, 0] = out[:, 5] & ~jumped
-    out[:, 1] = ((gain_std * alone).mean(axis=-1) * gain_z > kappa_min) & ~jumped
-    out[:, 2] = present & (gain_min * rms < bound)
-    out[:, 3] = present & (gain_min * spread < bound)
-    out[:, 4] = ~present
+    out[:, MODE["sensor_offset_after_onset"]] = after_onset = offset_error > offset_min
+    out[:, MODE["sensor_offset_largest"]] = (offset_error > config.offset_max) & ~jumped
+    out[:, MODE["sensor_offset"]] = after_onset & ~jumped
+    if config.offset_rule_out:    # the estimate (rad, misfit 1) and its margin, the joint's gain free
+        estimate = np.abs((signals[:, SIGNAL["offset_z"]] * offset_std).mean(axis=-1))
+        margin = offset_std.mean(axis=-1) * offset_z
+        out[:, MODE["sensor_offset_ruled_out"]] = (estimate + margin < config.offset_min) & ~jumped
+    out[:, MODE["sensor_gain"]] = ((gain_std * alone).mean(axis=-1) * gain_z > kappa_min) & ~jumped
+    out[:, MODE["actuator_gain"]] = present & (gain_min * rms < bound)
+    out[:, MODE["actuator_gain_vs_offset"]] = present & (gain_min * spread < bound)
+    out[:, MODE["actuator"]] = ~present
     if config.gain_vs_offset:
         is_offset = sizes is not None and sizes[:, 0] > 0     # an offset's twin gain, else a gain's twin offset
-        out[:, 6] = np.where(is_offset, offset_std.mean(axis=-1) * offset_z > offset_min,
-                             gain_std.mean(axis=-1) * gain_z > kappa_min)
+        out[:, MODE["sensor_gain_vs_offset"]] = np.where(is_offset,
+                                                         offset_std.mean(axis=-1) * offset_z > offset_min,
+                                                         gain_std.mean(axis=-1) * gain_z > kappa_min)
     return out
 
 
@@ -147,12 +166,14 @@ def _component_class(kind: FaultKind, hidden: np.ndarray, sensor: bool) -> froze
     """
     same = {kind}
     if sensor:
-        pairs = ((hidden[0], FaultKind.HEALTHY, FaultKind.OFFSET), (hidden[1], FaultKind.HEALTHY, FaultKind.GAIN),
-                 (hidden[6] or (hidden[0] and hidden[1]), FaultKind.OFFSET, FaultKind.GAIN))
-    elif hidden[4]:
+        offset, gain = hidden[MODE["sensor_offset"]], hidden[MODE["sensor_gain"]]
+        pairs = ((offset, FaultKind.HEALTHY, FaultKind.OFFSET), (gain, FaultKind.HEALTHY, FaultKind.GAIN),
+                 (hidden[MODE["sensor_gain_vs_offset"]] or (offset and gain), FaultKind.OFFSET, FaultKind.GAIN))
+    elif hidden[MODE["actuator"]]:
         return frozenset(FaultKind)
     else:
-        pairs = ((hidden[2], FaultKind.HEALTHY, FaultKind.GAIN), (hidden[3], FaultKind.GAIN, FaultKind.OFFSET))
+        pairs = ((hidden[MODE["actuator_gain"]], FaultKind.HEALTHY, FaultKind.GAIN),
+                 (hidden[MODE["actuator_gain_vs_offset"]], FaultKind.GAIN, FaultKind.OFFSET))
     for alike, a, b in pairs:
         if alike and kind in (a, b):
             same |= {a, b}

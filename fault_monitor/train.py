@@ -65,9 +65,11 @@ def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
 
     On healthy training episodes: what a healthy arm shows beyond white noise (observability.py).
     """
-    config = ObservabilityConfig(gain_vs_offset=gain_vs_offset)
     if spec.kind != "residual":
-        return config
+        return ObservabilityConfig(gain_vs_offset=gain_vs_offset)
+    estimator = spec.residual.estimator   # its offset is the offset only when it restarts at an onset, unscaled
+    config = ObservabilityConfig(gain_vs_offset=gain_vs_offset,
+                                 offset_rule_out=estimator.restart_jump > 0 and not estimator.misfit_scaling)
     names = tuple(dataset.header.get("joint_names", ()))
     healthy = [r for r in dataset.records if r.spec.get("label") == "F10" and r.split in ("train", None)][:episodes]
     offsets, gains = [], []

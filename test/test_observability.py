@@ -160,3 +160,52 @@ def test_a_gain_and_an_offset_that_both_look_healthy_look_alike():
     h = hidden("sensor_offset", "sensor_gain")
     assert codes(ambiguity_set(get_label("F2"), h)) == ["F1", "F10", "F2"]
     assert codes(ambiguity_set(get_label("F1"), h)) == ["F1", "F10", "F2"]
+
+
+def offset_window(offset, offset_std=0.001, jump=0.0, length=64):
+    """One window whose estimator reads `offset` (rad) at `offset_std`, a jump of `jump` rad in its middle."""
+    from fault_monitor.observability import SIGNAL
+
+    out = signals_with(offset_std, 0.01, 0.0, length)
+    out[0, SIGNAL["offset_z"]] = offset / offset_std
+    out[0, SIGNAL["jump"], length // 2] = jump
+    return out
+
+
+def test_an_estimate_that_excludes_every_fault_offset_rules_the_offset_out():
+    """bench_mismatch: a healthy upperArm under 5 % model error read 0.13 deg and was called F2."""
+    config = ObservabilityConfig(offset_rule_out=True, offset_floor=(0.0, 7.0, 0.0, 0.0, 0.0, 0.0))
+    ruled_out = MODE["sensor_offset_ruled_out"]
+    joint = np.array([1])
+    small = np.radians(0.13)
+    assert hidden_modes(offset_window(small, 1.6e-4), joint, True, config)[0][ruled_out]
+    assert hidden_modes(offset_window(-small, 1.6e-4), joint, True, config)[0][ruled_out]   # either sign
+    # a real offset of the fault model's smallest size is never ruled out, nor one seen at its onset
+    assert not hidden_modes(offset_window(np.radians(1.0), 1.6e-4), joint, True, config)[0][ruled_out]
+    assert not hidden_modes(offset_window(small, 1.6e-4, jump=np.radians(1.0)), joint, True, config)[0][ruled_out]
+    # the margin is the joint's floor times the standard error: 0.13 deg at std 0.1 deg excludes 1 deg
+    # (0.13 + 7 x 0.1 < 1), at std 0.2 deg it cannot
+    assert hidden_modes(offset_window(small, np.radians(0.1)), joint, True, config)[0][ruled_out]
+    assert not hidden_modes(offset_window(small, np.radians(0.2)), joint, True, config)[0][ruled_out]
+    # a rule of models whose estimate restarts at an onset: off, nothing is ruled out
+    off = ObservabilityConfig(offset_floor=config.offset_floor)
+    assert not hidden_modes(offset_window(small, 1.6e-4), joint, True, off)[0][ruled_out]
+    # and it makes no twins: the ambiguity set is the label's own
+    assert codes(ambiguity_set(get_label("F2"), hidden("sensor_offset_ruled_out"))) == ["F2"]
+
+
+def test_models_before_the_rule_out_read_it_as_off_and_bad_values_are_refused():
+    saved = ObservabilityConfig(offset_rule_out=True).to_dict()
+    assert ObservabilityConfig.from_dict(saved).offset_rule_out is True
+    del saved["offset_rule_out"]
+    assert ObservabilityConfig.from_dict(saved).offset_rule_out is False
+    saved["offset_rule_out"] = 1
+    with pytest.raises(ValueError, match="offset_rule_out must be true or false, got 1"):
+        ObservabilityConfig.from_dict(saved)
+
+
+def test_the_channels_observability_reads_are_the_front_ends():
+    from fault_monitor.model_input import RESIDUAL_SIGNALS
+    from fault_monitor.observability import SIGNAL
+
+    assert SIGNAL == {name: i for i, name in enumerate(RESIDUAL_SIGNALS)}

@@ -22,23 +22,21 @@ from sim_joint.robot import JOINT_NAMES
 UNSEEN_SEED = 20261212  # never used to generate training data (the shipped model: seed 1)
 UNSEEN_EPISODES = 30
 
-# Measured with the shipped model at its class-wise operating point on these 30 episodes
-# (`generate_dataset --protocol generalization --episodes 30 --seed 20261212 --no-calibration
-# --out D`, then `evaluate --data D --split all --hop 128`, 2026-12-24: observable balanced
-# 98.44 %, set accuracy 98.81 % at a mean set size 1.20, balanced 86.44 %, healthy windows
-# 95.5 % F10; the torque-pairing lead, not shipped: 97.45 / 98.35 / 85.79 / 96.8 %; with F8 at
-# 0.25 too, the previous release: 98.0 / 98.4 / 85.7 /
-# 95.5 %; at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the test guards against
-# a regression below them, less a margin of 2-3 points (another backend or BLAS can move the
-# windows at a class boundary). The healthy windows called a
-# fault are neighbours of a fault that the tracker's holds keep unlabelled online (0 in
-# bench_monitor). The issue's targets and where they are missed: README "Targets: met and
-# missed" and models/README.md.
+# Measured with the shipped model (dcnn-b615e3b8fa4f, the restarted sensor fit) at its class-wise
+# operating point on these 30 episodes (`generate_dataset --protocol generalization --episodes 30
+# --seed 20261212 --no-calibration --out D`, then `evaluate --data D --split all --hop 128`,
+# 2026-12-24: observable balanced 98.69 %, set accuracy 99.45 % at a mean set size 1.20, balanced
+# 87.11 %, healthy windows 96.6 % F10; the previous release, dcnn-797aa3710510: 98.44 / 98.81 / 86.44
+# / 95.5 %; its weights at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the test guards
+# against a regression below them, less a margin of 2-3 points (another backend or BLAS can move the
+# windows at a class boundary). The healthy windows called a fault are neighbours of a fault that the
+# tracker's holds keep unlabelled online (0 in bench_monitor). The issue's targets and where they are
+# missed: README "Targets: met and missed" and models/README.md.
 MIN_OBSERVABLE_BALANCED = 0.96
 MIN_SET_ACCURACY = 0.97
 MAX_MEAN_SET_SIZE = 1.30
-MIN_BALANCED = 0.83
-MIN_HEALTHY_RECALL = 0.93
+MIN_BALANCED = 0.85
+MIN_HEALTHY_RECALL = 0.94
 
 
 @pytest.fixture(scope="module")

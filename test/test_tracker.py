@@ -90,6 +90,18 @@ def test_an_offset_claim_where_no_offset_of_the_fault_model_could_show_reads_as_
     assert d[-1].label is get_label("F2")
 
 
+def test_an_offset_claim_the_estimate_rules_out_reads_as_its_healthy_twin():
+    """bench_mismatch (the restart lead at 5 %): a healthy upperArm called F2 for 5 hops, its estimate 0.13 deg."""
+    t = Tracker(1, debounce=3, confidence_threshold=0.6)
+    ruled_out = hidden("sensor_offset_ruled_out")
+    d = feed(t, ["F2"] * 10 + ["F8"] * 10, ruled_out)
+    assert all(x.label is get_label("F10") for x in d[3:10]) and d[-1].label is get_label("F6")
+    assert d[0].raw is get_label("F2") and d[-1].ambiguous_with == ()   # the window's word stays; no twins
+    assert feed(t, ["F1"] * 3, ruled_out, start=20)[-1].label is get_label("F1")   # gains are not offsets
+    d = feed(t, ["F2"] * 3, VISIBLE, start=30)                                    # an estimate that allows it
+    assert d[-1].label is get_label("F2")
+
+
 def test_the_latch_clears_when_the_offset_goes_away():
     t = Tracker(1, debounce=3, confidence_threshold=0.6)
     feed(t, ["F2", "F2", "F2"], ONSET, jump=JUMP)

@@ -92,3 +92,14 @@ def test_a_dataset_header_with_an_unknown_pairing_is_refused(one_episode_dataset
     (copy / "dataset.json").write_text(json.dumps(header))
     with pytest.raises(DatasetError, match="calibration torque_lead must be 0 or 1, got '1'"):
         Dataset(copy).torque_lead
+
+
+def test_the_offset_rule_out_comes_with_an_estimator_that_restarts_at_an_onset(one_episode_dataset):
+    """A fit through an onset keeps the healthy past: its estimate is not the offset, nothing may be ruled out."""
+    from fault_monitor.dataset import Dataset
+    from fault_monitor.train import calibrate_observability, input_spec
+
+    data = Dataset(one_episode_dataset)
+    for restart, scaled, expected in ((0.1, False, True), (0.0, False, False), (0.1, True, False)):
+        spec = input_spec(data, "residual", True, misfit_scaling=scaled, restart_jump_deg=restart)
+        assert calibrate_observability(data, spec, 512).offset_rule_out is expected

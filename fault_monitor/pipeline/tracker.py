@@ -24,7 +24,10 @@ and is not one.
 A window that says a sensor offset (F2, F8) where even the fault model's largest offset would
 stay hidden and no onset is in it (`sensor_offset_largest`) counts as its healthy twin (F10,
 F6): no offset could have shown there (bench_mismatch: a candidate's healthy wrist3 joints
-called F2 under model error). Its own word stays in `raw`.
+called F2 under model error). Its own word stays in `raw`. So does a window whose own offset
+estimate excludes every offset of the fault model (`sensor_offset_ruled_out`, models whose
+estimator restarts at an onset): bench_mismatch, a healthy upperArm under 5 % model error
+whose estimate swung to 0.13 deg, the smallest fault offset 1 deg, called F2 for 5 hops.
 
 Holds: evidence another joint's fault explains. A joint's label does not change to a new
 fault while
@@ -83,8 +86,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fault_monitor.labels import HEALTHY, LABELS, FaultKind, FaultLabel
-from fault_monitor.observability import HIDDEN_MODES, ambiguity_set, canonical
+from fault_monitor.labels import HEALTHY, LABELS, FaultKind, FaultLabel, label_for_kinds
+from fault_monitor.observability import MODE, ambiguity_set, canonical
 from fault_monitor.verdict import State
 
 
@@ -97,7 +100,9 @@ NEIGHBOUR_HOLD_NS = 1_500_000_000
 # A neighbour's claim came up to 2.9 s after the faulty joint's onset step (bench_monitor: a foreArm F2
 # whose label lapsed, upperArm claiming it after the lapse).
 JUMP_MEMORY_NS = 5_000_000_000
-OFFSET_LARGEST = HIDDEN_MODES.index("sensor_offset_largest")
+OFFSET_AFTER_ONSET = MODE["sensor_offset_after_onset"]
+OFFSET_LARGEST = MODE["sensor_offset_largest"]
+OFFSET_RULED_OUT = MODE["sensor_offset_ruled_out"]
 MALFUNCTION_HOLD = "had a sensor malfunction"
 NEIGHBOUR_HOLD = "has a sensor fault that can explain it"
 JUMP_HOLD = "had a sensor onset (a position jump) that can explain it"
@@ -185,6 +190,8 @@ class Tracker:
                 said = track.latched   # the window agrees with the latch (it cannot see the offset)
         elif raw.sensor is FaultKind.OFFSET and hidden[OFFSET_LARGEST]:
             said = canonical(raw, hidden)   # no offset of the fault model could show here: its healthy twin
+        elif raw.sensor is FaultKind.OFFSET and hidden[OFFSET_RULED_OUT]:
+            said = label_for_kinds(FaultKind.HEALTHY, raw.actuator)   # the estimate excludes every such offset
         if confident and said is track.candidate and track.run > 0:
             track.run += 1
         elif confident:
@@ -290,7 +297,7 @@ class Tracker:
         if not any(at >= track.evidence_since_ns - JUMP_MEMORY_NS for at in track.jumps_ns):
             return   # no onset step: the windows' word alone, which they may take back (bench_mismatch: a
             #          healthy wrist3 read as F2 for 10 hops, then latched for good)
-        if hidden[5]:   # the offset will be invisible once its onset leaves the window
+        if hidden[OFFSET_AFTER_ONSET]:   # the offset will be invisible once its onset leaves the window
             track.latched, track.latched_jump = label, track.last_jump
 
     @staticmethod
