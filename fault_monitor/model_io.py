@@ -209,6 +209,12 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
     if spec.channels != channels:
         raise ModelLoadError(f"{meta_path}: {channels} input channels, but the input {spec.kind!r} "
                              f"(context={spec.context}) over {spec.joints} joints needs {spec.channels}")
+    estimator = spec.residual.estimator
+    if observability.offset_rule_out and (spec.kind != "residual" or estimator.restart_jump <= 0
+                                          or estimator.misfit_scaling):
+        # the rule reads the window's estimate as the offset itself (observability.py)
+        raise ModelLoadError(f"{meta_path}: observability offset_rule_out needs a sensor fit that restarts at an "
+                             f"onset (input.residual.estimator restart_jump > 0) without misfit_scaling")
     if spec.kind == "residual" and len(spec.residual.noise) != spec.joints:
         raise ModelLoadError(f"{meta_path}: residual noise has {len(spec.residual.noise)} values for "
                              f"{spec.joints} joints")

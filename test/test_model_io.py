@@ -104,6 +104,9 @@ def test_pickled_code_is_refused(tmp_path, model_path):
     ({"input.residual.noise": [0.1, 0.1]}, "invalid input description|residual noise has 2 values"),
     ({"architecture": "Transformer"}, "unknown architecture"),
     ({"sha256": "abc"}, "sha256 must be 64 hex digits"),
+    ({"observability.offset_rule_out": 1}, "offset_rule_out must be true or false, got 1"),
+    # the rule reads the estimate as the offset: wrong for a fit through the onset (this fixture's)
+    ({"observability.offset_rule_out": True}, "offset_rule_out needs a sensor fit that restarts at an onset"),
 ])
 def test_bad_metadata_is_refused_with_the_reason(model_path, changes, message):
     edit_metadata(model_path, **changes)
