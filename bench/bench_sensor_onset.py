@@ -4,12 +4,13 @@
 
 For every sensor gain or offset class (F1, F2, F8, F9) on every joint whose angle enters the
 dynamics (upperArm, foreArm, wrist1, wrist2), `episodes_per_case` random episodes (trajectory,
-payload, noise, severity), each through the residual front end twice: the shipped estimator
-(which fits through the onset) and one that forgets its past at a position step above
-`restart_deg` (sensor_estimator.py, `restart_jump`). Per episode and span after the onset, the
-mean z-scores of the faulty joint's offset and gain estimates; the fault READS AS ITS KIND when
-the z-score of its own kind is the larger in magnitude. Spans: 0.1–0.6 s after the onset (what
-the first windows see) and 2–3 s (the fit settled). Writes results/bench_sensor_onset.csv/.json.
+payload, noise, severity), each through the residual front end twice: an estimator that fits
+through the onset (the previous release's) and one that forgets its past at a position step
+above `restart_deg` (sensor_estimator.py, `restart_jump`; the shipped one at 0.1). Per episode
+and span after the onset, the mean z-scores of the faulty joint's offset and gain estimates; the
+fault READS AS ITS KIND when the z-score of its own kind is the larger in magnitude. Spans:
+0.1–0.6 s after the onset (what the first windows see) and 2–3 s (the fit settled). Writes
+results/bench_sensor_onset.csv/.json.
 """
 
 from __future__ import annotations

@@ -209,9 +209,8 @@ def check_metadata(meta: dict, meta_path: Path) -> tuple[InputSpec, Observabilit
     if spec.channels != channels:
         raise ModelLoadError(f"{meta_path}: {channels} input channels, but the input {spec.kind!r} "
                              f"(context={spec.context}) over {spec.joints} joints needs {spec.channels}")
-    estimator = spec.residual.estimator
-    if observability.offset_rule_out and (spec.kind != "residual" or estimator.restart_jump <= 0
-                                          or estimator.misfit_scaling):
+    if observability.offset_rule_out and not (spec.kind == "residual"
+                                              and spec.residual.estimator.estimate_is_the_offset):
         # the rule reads the window's estimate as the offset itself (observability.py)
         raise ModelLoadError(f"{meta_path}: observability offset_rule_out needs a sensor fit that restarts at an "
                              f"onset (input.residual.estimator restart_jump > 0) without misfit_scaling")

@@ -137,21 +137,20 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
     offset_z = np.maximum(config.z, np.asarray(config.offset_floor)[joint])
     gain_z = np.maximum(config.z, np.asarray(config.gain_floor)[joint])
     offset_error = (offset_std * alone).mean(axis=-1) * offset_z
+    marginal_error = offset_std.mean(axis=-1) * offset_z     # the joint's gain free
     out[:, MODE["sensor_offset_after_onset"]] = after_onset = offset_error > offset_min
     out[:, MODE["sensor_offset_largest"]] = (offset_error > config.offset_max) & ~jumped
     out[:, MODE["sensor_offset"]] = after_onset & ~jumped
-    if config.offset_rule_out:    # the estimate (rad, misfit 1) and its margin, the joint's gain free
+    if config.offset_rule_out:    # the estimate (rad, misfit 1) and its margin
         estimate = np.abs((signals[:, SIGNAL["offset_z"]] * offset_std).mean(axis=-1))
-        margin = offset_std.mean(axis=-1) * offset_z
-        out[:, MODE["sensor_offset_ruled_out"]] = (estimate + margin < config.offset_min) & ~jumped
+        out[:, MODE["sensor_offset_ruled_out"]] = (estimate + marginal_error < config.offset_min) & ~jumped
     out[:, MODE["sensor_gain"]] = ((gain_std * alone).mean(axis=-1) * gain_z > kappa_min) & ~jumped
     out[:, MODE["actuator_gain"]] = present & (gain_min * rms < bound)
     out[:, MODE["actuator_gain_vs_offset"]] = present & (gain_min * spread < bound)
     out[:, MODE["actuator"]] = ~present
     if config.gain_vs_offset:
         is_offset = sizes is not None and sizes[:, 0] > 0     # an offset's twin gain, else a gain's twin offset
-        out[:, MODE["sensor_gain_vs_offset"]] = np.where(is_offset,
-                                                         offset_std.mean(axis=-1) * offset_z > offset_min,
+        out[:, MODE["sensor_gain_vs_offset"]] = np.where(is_offset, marginal_error > offset_min,
                                                          gain_std.mean(axis=-1) * gain_z > kappa_min)
     return out
 

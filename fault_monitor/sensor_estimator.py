@@ -62,6 +62,11 @@ class EstimatorConfig:
         if not (math.isfinite(self.restart_jump) and self.restart_jump >= 0):
             raise ValueError(f"estimator restart_jump must be a finite angle >= 0 rad, got {self.restart_jump}")
 
+    @property
+    def estimate_is_the_offset(self) -> bool:
+        """The estimate describes the arm since the latest onset, unscaled: what the offset rule-out reads."""
+        return self.restart_jump > 0 and not self.misfit_scaling
+
     def to_dict(self) -> dict:
         return {"time_constant_s": self.time_constant_s, "offset_prior": self.offset_prior,
                 "gain_prior": self.gain_prior, "solve_every": self.solve_every, "misfit_scaling": self.misfit_scaling,

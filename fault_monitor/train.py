@@ -67,9 +67,8 @@ def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
     """
     if spec.kind != "residual":
         return ObservabilityConfig(gain_vs_offset=gain_vs_offset)
-    estimator = spec.residual.estimator   # its offset is the offset only when it restarts at an onset, unscaled
     config = ObservabilityConfig(gain_vs_offset=gain_vs_offset,
-                                 offset_rule_out=estimator.restart_jump > 0 and not estimator.misfit_scaling)
+                                 offset_rule_out=spec.residual.estimator.estimate_is_the_offset)
     names = tuple(dataset.header.get("joint_names", ()))
     healthy = [r for r in dataset.records if r.spec.get("label") == "F10" and r.split in ("train", None)][:episodes]
     offsets, gains = [], []

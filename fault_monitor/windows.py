@@ -43,7 +43,7 @@ class WindowSet:
     start: np.ndarray            # (N,) first sample of each window
     truth: np.ndarray            # (N,) injected class index 0..9 (class_id - 1)
     label: np.ndarray            # (N,) canonical class index: the training target
-    hidden: np.ndarray           # (N, 8) bool: observability.HIDDEN_MODES of the window
+    hidden: np.ndarray           # (N, len(HIDDEN_MODES)) bool: observability.HIDDEN_MODES of the window
     commands: np.ndarray         # (N,) bool: the command stream is part of the input
     episode: np.ndarray          # (N,) episode id
     joint: np.ndarray            # (N,) joint index
