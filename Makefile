@@ -53,12 +53,17 @@ $(UNSEEN): | $(STAMP)
 	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261215 --out data/unseen
 
 # Validation episodes for the operating point (a third seed, no mismatch): where the shipped
-# class-wise powers were confirmed against the runner-up (README, "The operating point").
+# class-wise powers were confirmed against the runner-up and F8's was chosen (README, "The operating point":
+# the two grids, results/operating_point_search_*).
 VALIDATION := data/validation/dataset.json
 $(VALIDATION): | $(STAMP)
 	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261223 --out data/validation
 validation: $(STAMP) $(VALIDATION)
 	$(BIN)/evaluate --data data/validation --split all --hop 64 --out results/validation_20261223/shipped
+	$(BIN)/python bench/operating_point_search.py --data data/validation --vary F8=0.25,0.5,0.75 F9=0.25,0.5,0.75 \
+		--tag f8_f9_validation
+	$(BIN)/python bench/operating_point_search.py --data data/validation --vary F6=0.25,0.5,0.75 F8=0.25,0.5 \
+		--tag f6_f8_validation
 
 # Benchmarks quoted in README.md (each prints its figures and writes results/).
 bench: $(STAMP) $(GENERALIZATION)
@@ -91,7 +96,11 @@ compare: $(STAMP) $(COMPARE_GENERALIZATION)/dataset.json
 # (--restart-jump-deg 0.1) is in the recipe since 2026-12-24; the leads built from MODEL_ARGS before
 # that (seed%, the torque and data-scale leads) were measured without it (README says which).
 MODEL_ARGS := --window 512 --epochs 30 --max-per-class 2000 --patience 8 --seed 0 --restart-jump-deg 0.1
-CLASS_ALPHA := F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.75 F9=0.25 F10=0.75
+# The shipped powers: 0.25 for every class with a sensor fault (F8's chosen on validation episodes, 2026-12-25,
+# bench/operating_point_search.py). The leads below were measured at the powers shipped before it (F8 at 0.75),
+# LEAD_CLASS_ALPHA, so that their targets reproduce their README figures.
+CLASS_ALPHA := F1=0.25 F2=0.25 F3=0.25 F4=0.75 F5=0.25 F6=0.75 F7=0.75 F8=0.25 F9=0.25 F10=0.75
+LEAD_CLASS_ALPHA := $(CLASS_ALPHA) F8=0.75
 model: $(STAMP) $(GENERALIZATION)
 	$(BIN)/train --data data/generalization --out models/dcnn.pt $(MODEL_ARGS)
 	$(BIN)/python tools/set_operating_point.py --model models/dcnn.pt --class-alpha $(CLASS_ALPHA)
@@ -127,7 +136,7 @@ data/exp/lead1c.pt: | $(STAMP) $(LEAD1)/generalization/dataset.json
 	$(BIN)/train --data $(LEAD1)/generalization --out $@ $(MODEL_ARGS)
 torque-lead: $(STAMP) data/exp/lead1c.pt $(LEAD1)/unseen/dataset.json $(LEAD1)/validation/dataset.json
 	cp data/exp/lead1c.pt data/exp/lead1c_cw.pt && cp data/exp/lead1c.json data/exp/lead1c_cw.json
-	$(BIN)/python tools/set_operating_point.py --model data/exp/lead1c_cw.pt --class-alpha $(CLASS_ALPHA)
+	$(BIN)/python tools/set_operating_point.py --model data/exp/lead1c_cw.pt --class-alpha $(LEAD_CLASS_ALPHA)
 	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/unseen --split all --hop 64 \
 		--out results/torque_lead/lead1_classwise_unseen
 	$(BIN)/evaluate --model data/exp/lead1c_cw.pt --data $(LEAD1)/validation --split all --hop 64 \
@@ -172,7 +181,7 @@ data-scale: $(STAMP) data/exp/d1600.pt $(UNSEEN) $(VALIDATION)
 	for variant in cw: f8_0.25:F8=0.25 f8_0.5:F8=0.5 f2_0.5:F2=0.5 f2_0.75:F2=0.75; do \
 		name=$${variant%%:*}; change=$${variant#*:}; copy=data/exp/d1600_$$name.pt; \
 		cp data/exp/d1600.pt $$copy && cp data/exp/d1600.json $${copy%.pt}.json && \
-		$(BIN)/python tools/set_operating_point.py --model $$copy --class-alpha $(CLASS_ALPHA) $$change && \
+		$(BIN)/python tools/set_operating_point.py --model $$copy --class-alpha $(LEAD_CLASS_ALPHA) $$change && \
 		for set in unseen validation; do $(BIN)/evaluate --model $$copy --data data/$$set --split all --hop 64 \
 			--out results/data_scale/d1600_$${name}_$$set || exit 1; done || exit 1; \
 	done
@@ -195,10 +204,10 @@ $(SEEDS1600)/d1600_s0.pt: | data/exp/d1600.pt
 	mkdir -p $(SEEDS1600) && cp data/exp/d1600.pt $@ && cp data/exp/d1600.json $(@:.pt=.json)
 $(SEEDS1600)/ens3.pt: $(SEEDS1600)/d1600_s0.pt $(SEEDS1600)/d1600_s1.pt $(SEEDS1600)/d1600_s2.pt
 	$(BIN)/python tools/ensemble_models.py --members $^ --out $@
-	$(BIN)/python tools/set_operating_point.py --model $@ --class-alpha $(CLASS_ALPHA)
+	$(BIN)/python tools/set_operating_point.py --model $@ --class-alpha $(LEAD_CLASS_ALPHA)
 ensemble-1600: $(STAMP) $(SEEDS1600)/ens3.pt $(UNSEEN) $(VALIDATION)
 	cp $(SEEDS1600)/d1600_s0.pt $(SEEDS1600)/d1600_s0_cw.pt && cp $(SEEDS1600)/d1600_s0.json $(SEEDS1600)/d1600_s0_cw.json
-	$(BIN)/python tools/set_operating_point.py --model $(SEEDS1600)/d1600_s0_cw.pt --class-alpha $(CLASS_ALPHA)
+	$(BIN)/python tools/set_operating_point.py --model $(SEEDS1600)/d1600_s0_cw.pt --class-alpha $(LEAD_CLASS_ALPHA)
 	$(BIN)/python bench/bench_ensemble.py --members $(SEEDS1600)/d1600_s0_cw.pt $(SEEDS1600)/d1600_s1.pt \
 		$(SEEDS1600)/d1600_s2.pt --data data/unseen data/validation --tag seeds1600
 	for set in unseen validation; do $(BIN)/evaluate --model $(SEEDS1600)/ens3.pt --data data/$$set --split all \
@@ -206,7 +215,7 @@ ensemble-1600: $(STAMP) $(SEEDS1600)/ens3.pt $(UNSEEN) $(VALIDATION)
 	$(BIN)/python bench/bench_monitor.py --skip-live --model $(SEEDS1600)/ens3.pt --tag ensemble1600
 	for f8 in 0.5 0.25; do copy=$(SEEDS1600)/ens3_f8_$$f8.pt; \
 		cp $(SEEDS1600)/ens3.pt $$copy && cp $(SEEDS1600)/ens3.json $${copy%.pt}.json && \
-		$(BIN)/python tools/set_operating_point.py --model $$copy --class-alpha $(CLASS_ALPHA) F8=$$f8 && \
+		$(BIN)/python tools/set_operating_point.py --model $$copy --class-alpha $(LEAD_CLASS_ALPHA) F8=$$f8 && \
 		$(BIN)/evaluate --model $$copy --data data/validation --split all --hop 64 \
 			--out results/ensemble_1600/ens3_f8_$${f8}_validation || exit 1; \
 	done

@@ -14,6 +14,8 @@ monitor:
     joint_commands_topic: "joint_commands"
     # 'auto': reliable, and best effort for a stream whose publisher offers only that (a driver's SensorDataQoS; lost samples count as gaps); 'reliable': never best effort (/diagnostics names a publisher it cannot receive); 'best_effort': from the start (read-only)
     input_reliability: "auto"
+    # seconds a stream may have a matched publisher and no message before it is subscribed again (a DDS reader left unfed, e.g. after a restart), twice as long after each attempt that brings nothing, at most 60 s (read-only)
+    input_stall_timeout: 5.0
     # ms of sensor time between classifications
     hop_ms: 50
     # consecutive agreeing confident windows before the label changes

@@ -12,6 +12,10 @@ matrix against the injected truth, per-joint recall, and for scripts these lines
     balanced ceiling <x> % (...)                 the highest balanced any classifier can reach on these
                                                  windows, twins looking alike (metrics.ceiling)
 
+Beside them (not a script line): the same figures for the labels as the monitor counts each window
+(observability.window_label: a sensor offset claim that the window's own data exclude reads as its
+healthy twin, as the tracker reads it before any hold).
+
 `--no-commands` scores the sensor-side diagnosis alone (every window without /joint_commands).
 Writes metrics.json, confusion.md (tables) and confusion.png with --out.
 """
@@ -30,6 +34,7 @@ from fault_monitor.labels import HEALTHY, alpha_refusal
 from fault_monitor.metrics import (ceiling, confusion_table, healthy_claims, hidden_share_by_joint, hidden_share_table,
                                    observability_summary, per_class_table, plot_confusion, script_lines, summarize)
 from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model, probabilities
+from fault_monitor.observability import window_labels
 from fault_monitor.output_paths import OutputPathError, prepare_directory
 from fault_monitor.windows import SPLIT_CODES, WindowSet, assign_visibility, build_windows
 
@@ -61,6 +66,8 @@ def evaluate(model: LoadedModel, data: Path, split: str = "all", hop: int = 64, 
         summary["observability"]["hidden_share_by_joint"] = hidden_share_by_joint(
             windows.truth, windows.hidden, windows.joint, list(dataset.header.get("joint_names", [])))
         summary["observability"]["ceiling"] = ceiling(windows.truth, windows.label, windows.joint)
+        summary["monitor_window_labels"] = observability_summary(
+            windows.truth, window_labels(predicted, windows.hidden), windows.hidden)
     point = model.meta.get("operating_point")
     summary["healthy_claims"] = healthy_claims(windows.truth, predicted, windows.episode, windows.start)
     summary["operating_point"] = (point or {}).get("alpha") if operating_point else None
@@ -92,6 +99,14 @@ def report_text(summary: dict) -> str:
         if observable.get("hidden_share_by_joint"):
             parts += ["", "% of each fault class's windows with an indistinguishable twin (observability.py):",
                       hidden_share_table(observable["hidden_share_by_joint"])]
+    read = summary.get("monitor_window_labels")
+    if read:
+        recall = read["observable_per_class_recall"]
+        per_class = ", ".join(f"{c} {'–' if r is None else f'{100 * r:.1f}'}" for c, r in recall.items())
+        balanced, covered = 100 * read["observable_balanced_accuracy"], 100 * read["set_accuracy"]
+        parts += ["", "as the monitor counts each window (observability.window_label: offset claims the data exclude "
+                      f"read as their healthy twin): observable balanced {balanced:.2f} %, set accuracy {covered:.2f} %"
+                      f", observable recall per class {per_class}"]
     return "\n".join(parts + [""] + script_lines(summary, observable))
 
 

@@ -210,6 +210,7 @@ def calibrated(robot: RobotModel, calibration: Calibration) -> RobotModel:
         model.inertias[body] = pin.Inertia.FromDynamicParameters(params)
     model.armature[:] = calibration.armature
     out = RobotModel(model=model, joints=robot.joints, parameters=robot.parameters, torque_limit=robot.torque_limit,
-                     source=f"{robot.source}, identified ({calibration.source or 'calibration'})")
+                     source=f"{robot.source}, identified ({calibration.source or 'calibration'})",
+                     identified=calibration.source or "calibration")
     out.friction = calibration.friction.copy()
     return out

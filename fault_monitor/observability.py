@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fault_monitor.labels import LABELS, FaultKind, FaultLabel
+from fault_monitor.labels import LABELS, FaultKind, FaultLabel, label_for_kinds
 
 SIGNAL = {"r_a": 0, "tau_cmd": 1, "delta_sensor": 2, "jump": 3, "r_m": 4, "offset_std": 5, "gain_std": 6,
           "offset_z": 7, "gain_z": 8, "offset_single": 9, "gain_single": 10, "frozen": 11,
@@ -192,6 +192,27 @@ def canonical(label: FaultLabel, hidden: np.ndarray) -> FaultLabel:
                key=lambda other: (_RANK[other.actuator] + _RANK[other.sensor], _RANK[other.sensor], other.class_id))
 
 
+def window_label(label: FaultLabel, hidden: np.ndarray) -> FaultLabel:
+    """Return what a window's label counts as once the offsets its data exclude are taken out of it.
+
+    A sensor offset claim (F2, F8) with no onset in the window counts as its healthy twin (F10,
+    F6) where even the fault model's largest offset would stay hidden (`sensor_offset_largest`:
+    no offset could have shown) or where the window's own estimate excludes every offset of
+    the fault model (`sensor_offset_ruled_out`). Every other label is its own. The tracker
+    counts windows by it; `evaluate` scores it beside the network's word.
+    """
+    if label.sensor is FaultKind.OFFSET and hidden[MODE["sensor_offset_largest"]]:
+        return canonical(label, hidden)
+    if label.sensor is FaultKind.OFFSET and hidden[MODE["sensor_offset_ruled_out"]]:
+        return label_for_kinds(FaultKind.HEALTHY, label.actuator)
+    return label
+
+
+def window_labels(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """Each window's label (class index) as `window_label` counts it."""
+    return _per_window(labels, hidden, window_label)
+
+
 def set_masks(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
     """(B, 10) bool: the ambiguity set of each window's label (class indices) under its hidden modes."""
     cache: dict[tuple, np.ndarray] = {}
@@ -209,12 +230,17 @@ def set_masks(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
 
 def canonical_labels(labels: np.ndarray, hidden: np.ndarray) -> np.ndarray:
     """Each window's label (class index) replaced by its canonical twin."""
+    return _per_window(labels, hidden, canonical)
+
+
+def _per_window(labels: np.ndarray, hidden: np.ndarray, rule) -> np.ndarray:
+    """Apply `rule(label, hidden row) -> label` to every window (class indices), once per distinct pair."""
     cache: dict[tuple, int] = {}
     out = np.empty_like(labels)
     for i, (lab, row) in enumerate(zip(labels.tolist(), hidden)):
         key = (lab, *row.tolist())
         if key not in cache:
-            cache[key] = canonical(LABELS[lab], row).index
+            cache[key] = rule(LABELS[lab], row).index
         out[i] = cache[key]
     return out
 

@@ -82,10 +82,19 @@ class RobotModel:
     parameters: RobotParameters
     torque_limit: np.ndarray
     source: str                                   # where the URDF came from, for messages
+    identified: str = ""                          # the calibration its dynamics come from ("" : the URDF's own)
     friction: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         self.friction = np.asarray(self.parameters.friction, dtype=np.float64)
+
+    @property
+    def calibration_note(self) -> str:
+        """What /diagnostics says of the residuals' dynamics: identified, or the URDF's and why that is risky."""
+        if self.identified:
+            return f"identified ({self.identified})"
+        return ("none: the URDF's dynamics; no real arm equals its URDF, and on healthy arms 5-20 % off it the "
+                "residuals then claim faults that `calibrate` on a healthy bag removes (README 'Model mismatch')")
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         return np.array(pin.computeGeneralizedGravity(self.model, self.model.createData(), np.asarray(q, float)))

@@ -116,6 +116,13 @@ def test_a_calibration_for_other_joints_is_refused(nominal):
         calibrated(nominal, calibration)
 
 
+def test_the_dynamics_say_whether_they_were_identified(nominal):
+    """What /diagnostics says of the residuals' dynamics: the URDF's (and why that is risky) or a calibration's."""
+    assert nominal.identified == "" and nominal.calibration_note.startswith("none: the URDF's dynamics")
+    robot = calibrated(nominal, identify(nominal, [run(0.0, 301, 6.0)], source="arm.json"))
+    assert robot.identified == "arm.json" and robot.calibration_note == "identified (arm.json)"
+
+
 def test_calibrate_reads_a_bag_and_the_monitor_takes_the_result(tmp_path, ros_env):
     y, yd, tau = run(0.1, 400, 6.0)
     t0 = 1_700_000_000 * 10 ** 9

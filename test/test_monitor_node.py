@@ -273,6 +273,32 @@ def test_input_reliability_reliable_names_the_publisher_it_cannot_receive(rclpy_
         h.close()
 
 
+def test_a_matched_publisher_that_delivers_nothing_is_subscribed_again(rclpy_context, model_file, streams):
+    """A reader DDS matched but leaves unfed (Fast DDS after a SIGKILLed predecessor): a new one is made."""
+    h = Harness(rclpy_context, model_file, executor="events", input_stall_timeout=0.5, stale_timeout=0.3)
+    try:
+        first = h.monitor.input_subscriptions["joint_states"]
+        stall = h.monitor.stalls["joint_states"]
+        assert wait_for(lambda: stall.resubscriptions >= 1, 30), "a matched, silent publisher was never re-subscribed"
+        assert h.monitor.input_subscriptions["joint_states"] is not first
+
+        def named():
+            status = h.latest_diagnostics("input joint_states")
+            return status is not None and \
+                "1 publisher(s) matched, nothing delivered; subscribed again" in status.message
+
+        assert wait_for(named, 10), [s.message for m in h.diagnostics[-1:] for s in m.status]
+        values = status_values(h.latest_diagnostics("input joint_states"))
+        assert values["matched_publishers"] == "1" and int(values["resubscribed_unfed"]) >= 1, values
+        assert wait_for(lambda: h.states.get_subscription_count() == 1, 30)    # the new reader is matched
+        publish_run(h, streams, 25_000 * 1_000 * MS, range(800))
+        assert wait_for(lambda: any(status_values(m.status[0])["raw_label"] for m in h.labels), 10), \
+            "no classified window after the new subscription"
+        assert stall.wait_ns == stall.after_ns      # delivery works: the wait is back to its start
+    finally:
+        h.close()
+
+
 def test_an_unknown_input_reliability_is_refused_at_startup(rclpy_context, model_file):
     with pytest.raises(StartupError, match="input_reliability.*must be one of auto, reliable, best_effort"):
         MonitorNode(context=rclpy_context, parameter_overrides=[Parameter("model_path", value=str(model_file)),

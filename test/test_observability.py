@@ -6,7 +6,7 @@ import pytest
 from fault_monitor.labels import get_label
 from fault_monitor.model_input import InputSpec
 from fault_monitor.observability import (HIDDEN_MODES, ObservabilityConfig, ambiguity_set, canonical, hidden_modes,
-                                         set_masks)
+                                         set_masks, window_label, window_labels)
 from fault_monitor.residuals import RESIDUAL_FIELDS, ResidualFilter
 from fault_monitor.robot_model import RobotParameters, build_robot_model
 from sim_joint.faults import nominal_fault
@@ -192,6 +192,22 @@ def test_an_estimate_that_excludes_every_fault_offset_rules_the_offset_out():
     assert not hidden_modes(offset_window(small, 1.6e-4), joint, True, off)[0][ruled_out]
     # and it makes no twins: the ambiguity set is the label's own
     assert codes(ambiguity_set(get_label("F2"), hidden("sensor_offset_ruled_out"))) == ["F2"]
+
+
+def test_a_window_counts_an_offset_its_data_exclude_as_the_healthy_twin():
+    """window_label: what the tracker counts a window as and evaluate scores beside the network's word."""
+    ruled_out, largest = hidden("sensor_offset_ruled_out"), hidden("sensor_offset", "sensor_offset_largest")
+    assert window_label(get_label("F2"), ruled_out).code == "F10"
+    assert window_label(get_label("F8"), ruled_out).code == "F6"     # the actuator's offset stays
+    assert window_label(get_label("F8"), largest).code == "F6"
+    assert window_label(get_label("F2"), largest).code == "F10"
+    for code in ("F1", "F3", "F5", "F6", "F9", "F10"):                # no sensor offset claimed: its own word
+        assert window_label(get_label(code), ruled_out).code == code
+        assert window_label(get_label(code), largest).code == code
+    assert window_label(get_label("F2"), hidden()).code == "F2"
+    rows = np.stack([ruled_out, largest, hidden(), ruled_out])
+    labels = np.array([get_label(c).index for c in ("F8", "F2", "F8", "F1")])
+    assert [f"F{i + 1}" for i in window_labels(labels, rows)] == ["F6", "F10", "F8", "F1"]
 
 
 def test_models_before_the_rule_out_read_it_as_off_and_bad_values_are_refused():

@@ -96,6 +96,9 @@ def test_robot_description_topic_updates_the_model_and_a_bad_one_is_kept_out(rcl
     executor.add_node(monitor)
     executor.add_node(node)
     try:
+        observability = next(s for s in monitor.diagnostics_task.statuses(0) if s.name.endswith("observability"))
+        values = {kv.key: kv.value for kv in observability.values}
+        assert values["calibration"].startswith("none: the URDF's dynamics"), values    # no calibration given
         before = monitor.pipeline.features.filter
         pub.publish(String(data="this is not a URDF"))
         end = time.monotonic() + 30

@@ -8,14 +8,16 @@ from __future__ import annotations
 import json
 import time
 
+import numpy as np
 import pytest
 
 from conftest import REPO, STARTUP_S, executable, load_script, wait_for
 
 from fault_monitor.evaluate import evaluate, report_text
 from fault_monitor.labels import CODES, HEALTHY
-from fault_monitor.metrics import ceiling, observable_windows, summarize
-from fault_monitor.model_io import describe_operating_point, load_model
+from fault_monitor.metrics import ceiling, observability_summary, observable_windows, summarize
+from fault_monitor.model_io import class_powers, describe_operating_point, load_model
+from fault_monitor.observability import MODE, window_labels
 from sim_joint.generate_dataset import generate
 from sim_joint.robot import JOINT_NAMES
 
@@ -25,8 +27,9 @@ UNSEEN_EPISODES = 30
 # Measured with the shipped model (dcnn-b615e3b8fa4f, the restarted sensor fit) at its class-wise
 # operating point on these 30 episodes (`generate_dataset --protocol generalization --episodes 30
 # --seed 20261212 --no-calibration --out D`, then `evaluate --data D --split all --hop 128`,
-# 2026-12-24: observable balanced 98.69 %, set accuracy 99.45 % at a mean set size 1.20, balanced
-# 87.11 %, healthy windows 96.6 % F10; the previous release, dcnn-797aa3710510: 98.44 / 98.81 / 86.44
+# 2026-12-25, F8 at 0.25: observable balanced 98.81 %, set accuracy 99.45 % at a mean set size 1.20,
+# balanced 87.11 %, healthy windows 96.6 % F10; with F8 at 0.75, 2026-12-24: 98.69 / 99.45 / 87.11 /
+# 96.6 %; the previous release, dcnn-797aa3710510: 98.44 / 98.81 / 86.44
 # / 95.5 %; its weights at alpha 0.75 for every class: 96.5 / 97.0 / 85.1 / 98.4 %); the test guards
 # against a regression below them, less a margin of 2-3 points (another backend or BLAS can move the
 # windows at a class boundary). The healthy windows called a fault are neighbours of a fault that the
@@ -90,6 +93,20 @@ def test_evaluate_prints_the_balanced_ceiling_the_twins_set(evaluated):
     lines = report_text(summary).splitlines()
     assert f"balanced ceiling {100 * top['balanced_accuracy']:.2f} % (the best any classifier can reach where " \
            "twins look alike)" in lines
+
+
+def test_evaluate_scores_the_windows_as_the_monitor_counts_them(model, evaluated):
+    """Beside the network's word, the labels after the offsets each window's data exclude (window_label)."""
+    summary, windows, predicted = evaluated
+    counted = window_labels(predicted, windows.hidden)
+    assert summary["monitor_window_labels"] == observability_summary(windows.truth, counted, windows.hidden)
+    ruled_out = windows.hidden[:, MODE["sensor_offset_ruled_out"]].astype(bool)
+    assert model.observability.offset_rule_out and ruled_out.any()    # the shipped model reads the rule-out
+    changed = counted != predicted
+    assert changed.any() and np.all(np.isin([CODES[i] for i in predicted[changed]], ["F2", "F8"]))
+    read = summary["monitor_window_labels"]
+    assert f"observable balanced {100 * read['observable_balanced_accuracy']:.2f} %, set accuracy " \
+           f"{100 * read['set_accuracy']:.2f} %" in report_text(summary)
 
 
 def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
@@ -157,14 +174,15 @@ def test_monitor_next_to_sim_joint(tmp_path, ros_env, processes):
 
 
 @pytest.fixture
-def offset_episodes(monkeypatch):
-    monkeypatch.syspath_prepend(str(REPO / "bench"))   # the bench scripts import their common.py
-    return load_script(REPO / "bench" / "offset_episodes.py")
+def bench_script(monkeypatch):
+    """Return an importer of bench/<name>.py (the bench scripts import their common.py from bench/)."""
+    monkeypatch.syspath_prepend(str(REPO / "bench"))
+    return lambda name: load_script(REPO / "bench" / f"{name}.py")
 
 
-def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, offset_episodes):
+def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, bench_script):
     """bench/offset_episodes.py: one row per F2 episode, its windows and observable recall as evaluate scores them."""
-    bench = offset_episodes
+    bench = bench_script("offset_episodes")
     _, windows, predicted = evaluated    # what the bench's episode_rows computes: evaluate's windows and labels
     for code in bench.OFFSET_CLASSES:
         target = CODES.index(code)
@@ -179,15 +197,49 @@ def test_offset_episodes_accounts_for_every_offset_window(model, evaluated, offs
         assert {r["operating point"] for r in rows} == {describe_operating_point(model.meta["operating_point"])}
 
 
-@pytest.mark.parametrize("args, expected", [
-    (["--data", "{tmp}/none"], "none: no dataset.json"),
-    (["--data", "{unseen}", "--models", "{tmp}/none.pt"], "none.pt: model file not found"),
-    (["--hop", "0"], "--hop must be >= 1"),
-    (["--alphas", "0", "nan"], "--alphas must lie in [0, 4], got nan"),
-    (["--tag", "../elsewhere"], "letters, digits, '_', '.' and '-' only"),   # a results file name, not a path
+def test_operating_point_search_scores_as_evaluate_does(model, evaluated, bench_script):
+    """bench/operating_point_search.py: at the model's own point evaluate's figures, at another that point's labels."""
+    bench = bench_script("operating_point_search")
+    summary, windows, predicted = evaluated
+    logits = bench.network_logits(model, windows)
+    f8_power = class_powers(model.meta["operating_point"])[CODES.index("F8")]
+    grid = bench.parse_vary([f"F8={f8_power},0"])
+    own, moved = bench.points(model.meta["operating_point"], grid)
+    row = bench.score(windows, logits, own, model.path)
+    seen = summary["observability"]
+    assert row["observable_balanced_%"] == round(100 * seen["observable_balanced_accuracy"], 2)
+    assert row["balanced_%"] == round(100 * summary["balanced_accuracy"], 2)
+    assert row["set_accuracy_%"] == round(100 * seen["set_accuracy"], 2)
+    assert row["healthy_arm_claims"] == summary["healthy_claims"]["healthy_arm"]["called_a_fault"]
+    assert row["point"] == describe_operating_point(model.meta["operating_point"])
+    # F8 at power 0: its log prior no longer enters, the other classes' do (the same network, one prior moved).
+    shifted = model.log_prior.copy()
+    shifted[CODES.index("F8")] = 0.0
+    expected = (logits + shifted).argmax(1)
+    row = bench.score(windows, logits, moved, model.path)
+    f8 = (windows.truth == CODES.index("F8")) & observable_windows(windows.truth, windows.hidden)
+    assert row["F8_%"] == round(100 * float((expected[f8] == CODES.index("F8")).mean()), 1)
+    assert "(F8 0)" in row["point"]
+
+
+@pytest.mark.parametrize("script, args, expected", [
+    ("offset_episodes", ["--data", "{tmp}/none"], "none: no dataset.json"),
+    ("offset_episodes", ["--data", "{unseen}", "--models", "{tmp}/none.pt"], "none.pt: model file not found"),
+    ("offset_episodes", ["--hop", "0"], "--hop must be >= 1"),
+    ("offset_episodes", ["--alphas", "0", "nan"], "--alphas must lie in [0, 4], got nan"),
+    ("offset_episodes", ["--tag", "../elsewhere"], "letters, digits, '_', '.' and '-' only"),   # a file name part
+    ("operating_point_search", ["--vary", "F8=0.25", "--data", "{tmp}/none"], "none: no dataset.json"),
+    ("operating_point_search", ["--vary", "F8=0.25", "--data", "{unseen}", "--model", "{tmp}/none.pt"],
+     "none.pt: model file not found"),
+    ("operating_point_search", ["--vary", "F8=0.25", "--hop", "0"], "--hop must be >= 1"),
+    ("operating_point_search", ["--vary", "F8"], "expected CODE=P1,P2,..."),
+    ("operating_point_search", ["--vary", "F11=0.25"], "expected CODE=P1,P2,..."),
+    ("operating_point_search", ["--vary", "F8=0.25,nan"], "powers must lie in [0, 4]"),
+    ("operating_point_search", ["--vary", "F8=5"], "powers must lie in [0, 4]"),
+    ("operating_point_search", ["--vary", "F8=0.25", "F8=0.5"], "names F8 twice"),
 ])
-def test_offset_episodes_refuses_bad_input_by_name(tmp_path, capsys, unseen, offset_episodes, args, expected):
+def test_bench_scripts_refuse_bad_input_by_name(tmp_path, capsys, unseen, bench_script, script, args, expected):
     with pytest.raises(SystemExit) as exit_info:
-        offset_episodes.main([a.format(tmp=tmp_path, unseen=unseen) for a in args])
+        bench_script(script).main([a.format(tmp=tmp_path, unseen=unseen) for a in args])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, err

@@ -6,10 +6,10 @@
 The weights are untouched (same sha256 and model_id); the metadata's operating_point gains
 `class_alpha` (one power per class; the classes not named keep alpha) and says how it was
 chosen. `--clear` removes it again. The shipped model's was chosen on bench_monitor's onsets
-and confirmed on validation episodes of a seed of their own (README, "The operating point"):
-the sensor-side classes need the lower power to be found in time, the actuator-only ones do
-not, and at the lower power they labelled a healthy arm; F8 (mixed offset) keeps alpha, or
-it takes F6's windows and delays F6's onsets.
+for the previous release's weights and, for F8, on validation episodes of a seed of their own
+(bench/operating_point_search.py; README, "The operating point"): the sensor-side classes need
+the lower power to be found in time, the actuator-only ones do not, and at the lower power
+they labelled a healthy arm.
 """
 
 from __future__ import annotations
@@ -40,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", type=Path, default=None, help="model .pt (default: the shipped one)")
     parser.add_argument("--class-alpha", nargs="+", default=[], metavar="CODE=POWER")
     parser.add_argument("--clear", action="store_true", help="back to alpha for every class")
-    parser.add_argument("--chosen-by", default="bench_monitor's onsets (README, 'The operating point')")
+    parser.add_argument("--chosen-by", default="validation episodes, seed 20261223: the highest observable balanced "
+                        "among the points with every observable class >= 95 % (bench/operating_point_search.py, "
+                        "README 'The operating point')")
     args = parser.parse_args(argv)
     if bool(args.class_alpha) == args.clear:
         parser.error("give --class-alpha or --clear")

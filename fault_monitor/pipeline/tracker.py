@@ -86,8 +86,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fault_monitor.labels import HEALTHY, LABELS, FaultKind, FaultLabel, label_for_kinds
-from fault_monitor.observability import MODE, ambiguity_set, canonical
+from fault_monitor.labels import HEALTHY, LABELS, FaultKind, FaultLabel
+from fault_monitor.observability import MODE, ambiguity_set, canonical, window_label
 from fault_monitor.verdict import State
 
 
@@ -101,8 +101,6 @@ NEIGHBOUR_HOLD_NS = 1_500_000_000
 # whose label lapsed, upperArm claiming it after the lapse).
 JUMP_MEMORY_NS = 5_000_000_000
 OFFSET_AFTER_ONSET = MODE["sensor_offset_after_onset"]
-OFFSET_LARGEST = MODE["sensor_offset_largest"]
-OFFSET_RULED_OUT = MODE["sensor_offset_ruled_out"]
 MALFUNCTION_HOLD = "had a sensor malfunction"
 NEIGHBOUR_HOLD = "has a sensor fault that can explain it"
 JUMP_HOLD = "had a sensor onset (a position jump) that can explain it"
@@ -188,10 +186,8 @@ class Tracker:
         if track.latched is not None and confident:
             if raw is canonical(track.latched, hidden) or raw is track.latched:
                 said = track.latched   # the window agrees with the latch (it cannot see the offset)
-        elif raw.sensor is FaultKind.OFFSET and hidden[OFFSET_LARGEST]:
-            said = canonical(raw, hidden)   # no offset of the fault model could show here: its healthy twin
-        elif raw.sensor is FaultKind.OFFSET and hidden[OFFSET_RULED_OUT]:
-            said = label_for_kinds(FaultKind.HEALTHY, raw.actuator)   # the estimate excludes every such offset
+        else:
+            said = window_label(raw, hidden)   # an offset claim where no such offset can show or its estimate rules out
         if confident and said is track.candidate and track.run > 0:
             track.run += 1
         elif confident:

@@ -19,6 +19,7 @@ from fault_monitor.observability import HIDDEN_MODES, offset_signatures
 from fault_monitor.pipeline import STREAMS, MonitorPipeline
 from fault_monitor.robot_model import RobotModel
 from fault_monitor.ros.input_reliability import InputReliability
+from fault_monitor.ros.input_stall import InputStall
 from fault_monitor.ros.stamps import level_byte, to_time
 from fault_monitor.stats import percentile
 from fault_monitor.verdict import JointVerdict, Level
@@ -48,9 +49,11 @@ def _status(level: Level, name: str, message: str, hardware_id: str, values: dic
 
 class DiagnosticsTask:
     def __init__(self, node_name: str, hardware_id: str, pipeline: MonitorPipeline,
-                 robot: RobotModel | None = None, inputs: dict[str, InputReliability] | None = None) -> None:
+                 robot: RobotModel | None = None, inputs: dict[str, InputReliability] | None = None,
+                 stalls: dict[str, InputStall] | None = None) -> None:
         self.node_name = node_name
         self.inputs = inputs or {}
+        self.stalls = stalls or {}
         self.hardware_id = hardware_id
         self.pipeline = pipeline
         self.robot = robot
@@ -79,11 +82,13 @@ class DiagnosticsTask:
         self._last_problems[stream] = problems
         reliability = self.inputs.get(stream)
         qos_problem = reliability.problem() if reliability is not None else ""
+        stall = self.stalls.get(stream)
         if c.messages == 0 or rate == 0.0:
             level = Level.STALE if stream == "joint_states" else Level.WARN
             message = "no messages" if stream == "joint_states" else \
                 "no messages: sensor-side diagnosis only (no actuator claims)"
-            message += f" ({qos_problem})" if qos_problem else ""
+            why = "; ".join(x for x in (qos_problem, stall.describe() if stall is not None else "") if x)
+            message += f" ({why})" if why else ""
         elif rate < 0.9 * MODEL_RATE_HZ or rate > 1.1 * MODEL_RATE_HZ:
             level, message = Level.WARN, (f"{rate:.0f} Hz; the model needs {MODEL_RATE_HZ:.0f} Hz (samples 1 ms "
                                           "apart): windows will not fill and no label is given")
@@ -95,6 +100,8 @@ class DiagnosticsTask:
         if reliability is not None:
             values |= {"reliability": reliability.describe(),
                        "incompatible_publishers": reliability.incompatible_publishers}
+        if stall is not None:
+            values |= {"matched_publishers": stall.publishers, "resubscribed_unfed": stall.resubscriptions}
         values |= {k: v for k, v in c.as_dict().items()
                    if k not in ("rejected", "first_arrival_ns", "last_arrival_ns")}
         values |= {f"rejected_{reason}": n for reason, n in c.rejected.items()}
@@ -141,6 +148,7 @@ class DiagnosticsTask:
         values["robot_model"] = robot.source if robot else "none (Eq. 12 input)"
         if robot is not None:
             values["payload_kg"] = f"{robot.parameters.payload_kg:g}"
+            values["calibration"] = robot.calibration_note
         level = Level.WARN if self.robot_problem else Level.OK
         message = self.robot_problem or "what the residuals can see, per joint (latest window)"
         return _status(level, f"{self.node_name}: observability", message[:300], self.hardware_id, values)

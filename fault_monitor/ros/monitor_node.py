@@ -39,6 +39,7 @@ from fault_monitor.identification import Calibration, calibrated, check_pairing
 from fault_monitor.robot_model import RobotModel, RobotModelError, RobotParameters, build_robot_model
 from fault_monitor.ros.fault_label import fault_label_message
 from fault_monitor.ros.input_reliability import InputReliability
+from fault_monitor.ros.input_stall import InputStall
 from fault_monitor.ros.monitor_diagnostics import DiagnosticsTask
 from fault_monitor.ros.monitor_parameters import PARAMETERS, RUNTIME
 from fault_monitor.ros.qos import DIAGNOSTICS_QOS, FAULT_LABEL_QOS
@@ -94,8 +95,11 @@ class MonitorNode(Node):
         self.robot_name = str(values["robot_name"])
         self.executor_kind = str(values["executor"])
         self.inputs = {stream: InputReliability(str(values["input_reliability"])) for stream in STREAMS}
+        stall_s = float(values["input_stall_timeout"])
+        self.stalls = {stream: InputStall(stall_s) for stream in STREAMS}
         self.input_topics = {stream: str(values[f"{stream}_topic"]) for stream in STREAMS}
-        self.diagnostics_task = DiagnosticsTask(self.get_name(), self.robot_name, self.pipeline, robot, self.inputs)
+        self.diagnostics_task = DiagnosticsTask(self.get_name(), self.robot_name, self.pipeline, robot, self.inputs,
+                                                self.stalls)
         self.label_pub = self.create_publisher(DiagnosticArray, "fault_label", FAULT_LABEL_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self.input_subscriptions = {stream: self._subscribe_input(stream) for stream in STREAMS}
@@ -106,10 +110,13 @@ class MonitorNode(Node):
         self.create_service(Trigger, "~/clear_latched", self._on_clear_latched)
         self.tick_timer = self.create_timer(TICK_S, self._on_tick)
         self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics)
+        self.create_timer(min(1.0, stall_s / 2), self._on_stall_check)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"monitoring {len(joints)} joints with {model.model_id} (N1 = {model.window}, "
                                f"hop {config.hop} ms, debounce {config.debounce}, input {model.spec.kind}"
                                f"{', robot ' + robot.source if robot else ''})")
+        if robot is not None and not robot.identified:
+            self.get_logger().warn(f"calibration {robot.calibration_note}: pass -p calibration:=<calibrate's JSON>")
 
     # -- inputs ------------------------------------------------------------------------
     def _subscribe_input(self, stream: str):
@@ -136,10 +143,24 @@ class MonitorNode(Node):
     def _on_tick(self) -> None:
         for stream, reliability in self.inputs.items():
             if reliability.resubscribe_due:   # here, not inside the subscription's own event callback
-                self.destroy_subscription(self.input_subscriptions[stream])
-                self.input_subscriptions[stream] = self._subscribe_input(stream)
-                reliability.resubscribed()
+                self._resubscribe(stream)
         self._publish(self.pipeline.tick(time.perf_counter_ns()))
+
+    def _on_stall_check(self) -> None:
+        now = time.perf_counter_ns()
+        for stream, stall in self.stalls.items():
+            waited_s = stall.wait_ns / 1e9
+            if stall.due(self.pipeline.streams[stream].counters.messages,
+                         self.input_subscriptions[stream].get_publisher_count(), now):
+                self.get_logger().warn(f"/{self.input_topics[stream].lstrip('/')}: {stall.publishers} publisher(s) "
+                                       f"matched but no message for {waited_s:g} s: subscribing again (a reader DDS "
+                                       f"left unfed, e.g. after a restart; attempt {stall.resubscriptions})")
+                self._resubscribe(stream)
+
+    def _resubscribe(self, stream: str) -> None:
+        self.destroy_subscription(self.input_subscriptions[stream])
+        self.input_subscriptions[stream] = self._subscribe_input(stream)
+        self.inputs[stream].resubscribed()
 
     def _publish(self, out: PipelineOutput) -> None:
         for event in out.events:

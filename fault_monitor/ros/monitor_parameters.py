@@ -7,6 +7,7 @@ import math
 from fault_monitor.labels import MAX_ALPHA
 from fault_monitor.robot_model import DEFAULT_ARMATURE, DEFAULT_VISCOUS_FRICTION, RATED_PAYLOAD_KG
 from fault_monitor.ros.input_reliability import reliability_mode_problem
+from fault_monitor.ros.input_stall import DEFAULT_AFTER_S, MAX_WAIT_S
 from fault_monitor.ros.params import ParamSpec, in_range
 
 DEFAULT_JOINTS = ["shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint",
@@ -48,6 +49,9 @@ PARAMETERS = [
               "only that (a driver's SensorDataQoS; lost samples count as gaps); 'reliable': never best effort "
               "(/diagnostics names a publisher it cannot receive); 'best_effort': from the start",
               reliability_mode_problem, read_only=True),
+    ParamSpec("input_stall_timeout", DEFAULT_AFTER_S, "seconds a stream may have a matched publisher and no "
+              "message before it is subscribed again (a DDS reader left unfed, e.g. after a restart), twice as long "
+              "after each attempt that brings nothing, at most 60 s", in_range(0.1, MAX_WAIT_S), read_only=True),
     ParamSpec("hop_ms", 50, "ms of sensor time between classifications", in_range(1, 1000)),
     ParamSpec("debounce", 3, "consecutive agreeing confident windows before the label changes", in_range(1, 100)),
     ParamSpec("confidence_threshold", 0.6, "below this probability a window is WARN and does not count",
