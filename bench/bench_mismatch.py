@@ -6,14 +6,16 @@
 For each mismatch level m (sim_joint/mismatch.py: link masses, centres of mass and
 inertias, friction, reflected inertia and the payload of the PLANT off by up to m, the
 controller and the monitor on the nominal model with the payload estimate):
-1. a fresh generalization dataset (seed 3100 + level index, `generate_dataset
-   --mismatch-fixed m`) scored window by window as `evaluate` does: balanced, observable
-   balanced, set accuracy and mean set size, per-class recall;
+1. a fresh generalization dataset (seed 3100 + the level in per mille, `generate_dataset
+   --mismatch-fixed m`: 3150 at 5 %, whatever other levels are asked for) scored window by
+   window as `evaluate` does: balanced, observable balanced, set accuracy and mean set size,
+   per-class recall;
 2. `healthy_minutes` of a healthy arm at that mismatch (random trajectories, payloads and
    noise; 1 min episodes, each arm identified first from its own healthy commissioning run,
    sim_joint/calibration_run.py, as a user runs `calibrate`) replayed through MonitorPipeline
    as the monitor runs: label changes to a fault are false alarms, per joint-hour and per
-   joint; and the same minutes with the nominal URDF (no calibration), for comparison.
+   joint; and the same minutes with the nominal URDF (no calibration), for comparison (the
+   minutes' seed: 4100 + the level in per mille).
 Writes results/bench_mismatch.csv/.json (the JSON's meta lists each false alarm: minute, payload,
 joint, label, time and length) and prints the tolerance: the largest level up to which no level
 raised a healthy false alarm.
@@ -22,6 +24,7 @@ raised a healthy false alarm.
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -32,7 +35,7 @@ from common import add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import CODES
-from fault_monitor.model_io import load_model
+from fault_monitor.model_io import ModelLoadError, load_model
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import feed_arrays
 from fault_monitor.robot_model import RobotParameters, build_robot_model
@@ -134,23 +137,45 @@ def tolerance_pct(rows: list[dict]) -> float | None:
     return tolerance
 
 
-def main() -> None:
+def level_seed(base: int, level: float) -> int:
+    """Return a level's seed: its own value decides the draw, not its place in --levels."""
+    return base + round(1000 * level)
+
+
+def levels_problem(levels: list[float]) -> str | None:
+    """Return why --levels cannot be benched (None when they can): each in [0, 1), no level twice."""
+    if not all(math.isfinite(x) and 0.0 <= x < 1.0 for x in levels):
+        return f"--levels must lie in [0, 1) (a fraction: 0.1 is 10 %), got {levels}"
+    if len({level_seed(0, x) for x in levels}) != len(levels):
+        return f"--levels names a level twice (to the per mille), got {levels}"
+    return None
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, default=None)
     parser.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.05, 0.1, 0.2])
     parser.add_argument("--episodes", type=int, default=60)
     parser.add_argument("--healthy-minutes", type=float, default=10.0)
     add_tag_argument(parser)
-    args = parser.parse_args()
-    model = load_model(args.model)
+    args = parser.parse_args(argv)
+    problem = levels_problem(args.levels)
+    if problem:
+        parser.error(problem)
+    if args.episodes < 1 or not (math.isfinite(args.healthy_minutes) and args.healthy_minutes > 0):
+        parser.error(f"--episodes must be >= 1 and --healthy-minutes > 0, got {args.episodes}, {args.healthy_minutes}")
+    try:
+        model = load_model(args.model)
+    except ModelLoadError as exc:
+        parser.error(f"--model: {exc}")
     model.use_backend(threads=1)
     rows, started = [], time.perf_counter()
     examples: dict[str, dict] = {}   # each level's false alarms (all identified, the first 20 with the URDF alone)
     with tempfile.TemporaryDirectory() as tmp:
-        for i, level in enumerate(args.levels):
-            scores = window_scores(model, level, args.episodes, 3100 + i, Path(tmp))
-            alarms = healthy_alarms(model, level, args.healthy_minutes, 4100 + i)
-            uncalibrated = healthy_alarms(model, level, args.healthy_minutes, 4100 + i, calibrate=False)
+        for level in args.levels:
+            scores = window_scores(model, level, args.episodes, level_seed(3100, level), Path(tmp))
+            alarms = healthy_alarms(model, level, args.healthy_minutes, level_seed(4100, level))
+            uncalibrated = healthy_alarms(model, level, args.healthy_minutes, level_seed(4100, level), calibrate=False)
             examples[f"{100 * level:g} %"] = {"identified": alarms["alarms"], "urdf_alone": uncalibrated["alarms"][:20]}
             rows.append({"mismatch_pct": round(100 * level, 1),
                          **{k: v for k, v in scores.items() if k != "recall_pct"},

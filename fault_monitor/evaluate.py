@@ -32,7 +32,8 @@ import numpy as np
 from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import HEALTHY, alpha_refusal
 from fault_monitor.metrics import (ceiling, confusion_table, healthy_claims, hidden_share_by_joint, hidden_share_table,
-                                   observability_summary, per_class_table, plot_confusion, script_lines, summarize)
+                                   observability_summary, per_class_table, plot_confusion, recall_text, script_lines,
+                                   summarize)
 from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model, probabilities
 from fault_monitor.observability import window_labels
 from fault_monitor.output_paths import OutputPathError, prepare_directory
@@ -93,20 +94,16 @@ def report_text(summary: dict) -> str:
                       f"{beside['called_a_fault']} of {beside['windows']} beside a faulty joint"]
     observable = summary.get("observability")
     if observable:
-        recall = observable["observable_per_class_recall"]
-        parts += ["", "observable recall per class: " + ", ".join(
-            f"{c} {'–' if r is None else f'{100 * r:.1f}'}" for c, r in recall.items())]
+        parts += ["", "observable recall per class: " + recall_text(observable["observable_per_class_recall"])]
         if observable.get("hidden_share_by_joint"):
             parts += ["", "% of each fault class's windows with an indistinguishable twin (observability.py):",
                       hidden_share_table(observable["hidden_share_by_joint"])]
     read = summary.get("monitor_window_labels")
     if read:
-        recall = read["observable_per_class_recall"]
-        per_class = ", ".join(f"{c} {'–' if r is None else f'{100 * r:.1f}'}" for c, r in recall.items())
         balanced, covered = 100 * read["observable_balanced_accuracy"], 100 * read["set_accuracy"]
         parts += ["", "as the monitor counts each window (observability.window_label: offset claims the data exclude "
                       f"read as their healthy twin): observable balanced {balanced:.2f} %, set accuracy {covered:.2f} %"
-                      f", observable recall per class {per_class}"]
+                      f", observable recall per class {recall_text(read['observable_per_class_recall'])}"]
     return "\n".join(parts + [""] + script_lines(summary, observable))
 
 

@@ -218,6 +218,11 @@ def healthy_claims(truth: np.ndarray, predicted: np.ndarray, episode: np.ndarray
                                "called_a_fault": int((claimed & beside_fault).sum())}}
 
 
+def recall_text(recall: dict[str, float | None]) -> str:
+    """'F1 98.6, F2 97.2, ...': per-class recall in % as the reports print it ('–': no such window)."""
+    return ", ".join(f"{c} {'–' if r is None else f'{100 * r:.1f}'}" for c, r in recall.items())
+
+
 def script_lines(summary: dict, observable: dict | None) -> list[str]:
     """Return the lines `evaluate` prints for scripts (one figure each, fixed wording)."""
     lines = [f"balanced {_pct(summary['balanced_accuracy'])} %"]

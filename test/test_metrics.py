@@ -13,3 +13,9 @@ def test_healthy_claims_tell_a_healthy_arm_from_the_neighbours_of_a_fault():
     claims = healthy_claims(truth, predicted, episode, start)
     assert claims == {"healthy_arm": {"windows": 3, "called_a_fault": 1},
                       "beside_a_fault": {"windows": 2, "called_a_fault": 1}}
+
+
+def test_recall_text_prints_percent_and_a_dash_for_a_class_without_windows():
+    from fault_monitor.metrics import recall_text
+
+    assert recall_text({"F1": 0.98612, "F2": None, "F10": 1.0}) == "F1 98.6, F2 –, F10 100.0"

@@ -130,3 +130,22 @@ def test_each_false_alarm_is_a_run_of_one_fault_label_with_its_place_and_length(
     assert [(r["label"], r["at_s"], r["hops"]) for r in runs] == [("F2", 0.1, 2), ("F1", 0.2, 1), ("F2", 0.3, 1),
                                                                   ("F2", 0.4, 1)]
     assert {r["joint"] for r in runs} == {"wrist2_joint"} and {r["minute"] for r in runs} == {8}
+
+
+def test_each_level_is_seeded_by_its_value_and_bad_levels_are_refused_by_name(monkeypatch, tmp_path, capsys):
+    """bench_mismatch seeded a level by its place in --levels: `--levels 0.1` drew other minutes than the default."""
+    monkeypatch.syspath_prepend(str(REPO / "bench"))
+    bench = load_script(REPO / "bench" / "bench_mismatch.py")
+    assert [bench.level_seed(3100, x) for x in (0.0, 0.05, 0.1, 0.2)] == [3100, 3150, 3200, 3300]
+    assert bench.level_seed(4100, 0.1) == bench.level_seed(4100, 0.10000001)
+    for args, expected in [(["--levels", "0.1", "-0.05"], "--levels must lie in [0, 1)"),
+                           (["--levels", "nan"], "--levels must lie in [0, 1)"),
+                           (["--levels", "10"], "a fraction: 0.1 is 10 %"),
+                           (["--levels", "0.1", "0.1"], "names a level twice"),
+                           (["--episodes", "0"], "--episodes must be >= 1"),
+                           (["--healthy-minutes", "0"], "--healthy-minutes > 0"),
+                           (["--model", str(tmp_path / "none.pt")], "none.pt: model file not found")]:
+        with pytest.raises(SystemExit) as exit_info:
+            bench.main(args)
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)

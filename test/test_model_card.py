@@ -27,6 +27,10 @@ def test_the_shipped_card_is_written_from_the_shipped_metadata(card_tool):
         "`.venv/bin/python tools/model_card.py --eval results/eval_unseen/metrics.json`"
     assert evaluation["model"]["model_id"] == shipped_meta()["model_id"], \
         "results/eval_unseen/ scored another model: rerun `make evaluate`, then tools/model_card.py"
+    # per class, both readings: the network's word and the windows as the monitor counts them
+    read = evaluation["monitor_window_labels"]["observable_per_class_recall"]
+    assert f"F6 {100 * read['F6']:.1f}" in written.split("As the monitor counts each window")[1].split("\n")[0]
+    assert "Observable recall per class, the network's word: F1 " in written
 
 
 def test_an_ensemble_card_names_each_member_and_how_to_rebuild_it(card_tool):

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from fault_monitor.labels import CODES
-from fault_monitor.metrics import confusion_table, hidden_share_table, per_class_table, script_lines
+from fault_monitor.metrics import confusion_table, hidden_share_table, per_class_table, recall_text, script_lines
 from fault_monitor.model_io import describe_operating_point
 from fault_monitor.resources import SOURCE_ROOT as REPO
 
@@ -81,6 +81,22 @@ def test_split_lines(meta: dict) -> list[str]:
             *script_lines(test, test.get("observability")), ""]
 
 
+def observable_recall_lines(evaluation: dict) -> list[str]:
+    """Per class on the observable windows: the network's word, and the windows as the monitor counts them."""
+    observable = evaluation.get("observability")
+    if not observable:
+        return []
+    lines = ["Observable recall per class, the network's word: "
+             f"{recall_text(observable['observable_per_class_recall'])}.", ""]
+    read = evaluation.get("monitor_window_labels")
+    if read:
+        lines += ["As the monitor counts each window (observability.window_label: a sensor offset claim the "
+                  "window's data exclude reads as its healthy twin): observable balanced "
+                  f"{100 * read['observable_balanced_accuracy']:.2f} %, set accuracy {100 * read['set_accuracy']:.2f} "
+                  f"%, per class {recall_text(read['observable_per_class_recall'])}.", ""]
+    return lines
+
+
 def card(meta: dict, evaluation: dict | None, extra: str) -> str:
     d = meta["dataset"]
     lines = [
@@ -125,6 +141,7 @@ def card(meta: dict, evaluation: dict | None, extra: str) -> str:
                   f"At the operating point {evaluation.get('operating_point_classes', 'of the model')}.", "",
                   per_class_table(evaluation), "", confusion_table(evaluation), "",
                   *script_lines(evaluation, evaluation.get("observability")), "",
+                  *observable_recall_lines(evaluation),
                   "Fault recall by joint: " + ", ".join(f"{j} {100 * v:.1f} %" for j, v in
                                                         evaluation["fault_recall_by_joint"].items()), ""]
         by_joint = (evaluation.get("observability") or {}).get("hidden_share_by_joint")
