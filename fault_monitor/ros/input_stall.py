@@ -3,12 +3,14 @@
 Fast DDS can leave a reader matched and unfed: a monitor restarted after its predecessor was
 SIGKILLed received no /joint_states for 180 s while sim_joint published (test_process_faults,
 about one run in six under load; eProsima/Fast-DDS#5469 and #5053 describe it, open upstream).
-A new subscription is a new reader, which the writer matches afresh. So the monitor subscribes
-a stream again when it has had a matched publisher and no message for `after_s`, and waits
-twice as long after each attempt that brought nothing (at most `max_s`): a publisher that is
-matched but silent on purpose (a controller that commands nothing) then costs one new
-subscription a minute, not a stream of them. A plain class: the node wires it to a 1 s timer,
-tests need no spinning.
+The monitor then says so on /diagnostics ("1 publisher(s) matched, nothing delivered") and
+subscribes the stream again, a new reader the writer has to match afresh, after `after_s`
+without a message, then twice as long after each attempt that brought nothing (at most
+`max_s`): a publisher that is matched but silent on purpose (a controller that commands
+nothing) costs one new subscription a minute. In the one reproduction since (2026-12-25), five
+new readers over 135 s were not fed either: the stuck side there was the writer's, as #5469
+reports, so the new subscription is a cheap attempt and the diagnostic is what tells a user to
+look at the publisher. A plain class: the node wires it to a 1 s timer, tests need no spinning.
 """
 
 from __future__ import annotations
