@@ -21,6 +21,7 @@ Writes results/bench_no_commands.csv/.json.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -29,7 +30,7 @@ import numpy as np
 from common import REPO, add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.labels import FAULTS, FaultKind
-from fault_monitor.model_io import load_model
+from fault_monitor.model_io import ModelLoadError, load_model
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import feed_arrays
 from fault_monitor.replay.offline import replay_offline
@@ -75,19 +76,26 @@ def score_fault(label, joint, t0, hops) -> dict:
             "bystanders": bystanders}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, default=None)
     parser.add_argument("--onsets-per-class", type=int, default=6)
     parser.add_argument("--healthy-minutes", type=float, default=5.0)
     add_tag_argument(parser)
-    args = parser.parse_args()
-    model = load_model(args.model)
+    args = parser.parse_args(argv)
+    if args.onsets_per_class < 0:
+        parser.error(f"--onsets-per-class must be >= 0 (0: the healthy minutes alone), got {args.onsets_per_class}")
+    if not (math.isfinite(args.healthy_minutes) and args.healthy_minutes > 0):
+        parser.error(f"--healthy-minutes must be > 0, got {args.healthy_minutes}")
+    try:
+        model = load_model(args.model)
+    except ModelLoadError as exc:
+        parser.error(f"--model: {exc}")
     model.use_backend(threads=1)
     rng = np.random.default_rng(515)
     started = time.perf_counter()
     rows = []
-    for label in FAULTS:
+    for label in FAULTS if args.onsets_per_class else ():
         results = [score_fault(label, *episode(model, rng, label)) for _ in range(args.onsets_per_class)]
         row = {"class": label.code, "onsets": len(results)}
         if results[0]["kind"] == "sensor":

@@ -1,5 +1,7 @@
 """Plant-versus-model mismatch: the plant differs, the controller keeps the nominal model."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -149,3 +151,23 @@ def test_each_level_is_seeded_by_its_value_and_bad_levels_are_refused_by_name(mo
             bench.main(args)
         err = capsys.readouterr().err
         assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)
+
+
+def test_bench_no_commands_refuses_bad_counts_by_name(monkeypatch, tmp_path, capsys):
+    """bench_no_commands --onsets-per-class 0 ended in an IndexError traceback; now 0 means the healthy minutes."""
+    monkeypatch.syspath_prepend(str(REPO / "bench"))
+    bench = load_script(REPO / "bench" / "bench_no_commands.py")
+    for args, expected in [(["--onsets-per-class", "-1"], "--onsets-per-class must be >= 0"),
+                           (["--healthy-minutes", "0"], "--healthy-minutes must be > 0"),
+                           (["--healthy-minutes", "nan"], "--healthy-minutes must be > 0"),
+                           (["--model", str(tmp_path / "none.pt")], "none.pt: model file not found")]:
+        with pytest.raises(SystemExit) as exit_info:
+            bench.main(args)
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)
+    import common    # bench/common.py, as the bench imports it
+
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    bench.main(["--onsets-per-class", "0", "--healthy-minutes", "0.1"])     # one 8 s healthy stream
+    rows = json.loads((tmp_path / "bench_no_commands.json").read_text())["rows"]
+    assert [r["class"] for r in rows] == ["F10"] and isinstance(rows[0]["false sensor claims"], int), rows
