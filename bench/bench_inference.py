@@ -1,7 +1,8 @@
 """Inference backends of the DCNN, one thread: 6-window latency, per-window cost at batch 512, export cost.
 
-For the shipped model (models/dcnn.pt, its window and channels from models/dcnn.json), every
-variant below runs the same inputs back to back on one thread:
+For the shipped model (models/dcnn.pt, its window and channels from models/dcnn.json; another
+DCNN with --model, its results tagged with --tag), every variant below runs the same inputs back
+to back on one thread:
 - torch: the module as it is (what the pipeline runs today), also traced and frozen
   (torch.jit); the lean form (lowering.py) in eager mode with each form of the first
   convolution (phase-pooled, space-to-depth, strided), the default one traced and frozen,
@@ -15,13 +16,12 @@ for_module on an empty cache directory (export + session + probe check) and on a
 The asinh of the DCNN's forward is timed in both spellings (copysign, the old one, and
 sign(x) * log, the exportable one) on the shipped model's input.
 
-    .venv/bin/python bench/bench_inference.py [--repeats 3000] [--no-compile]
+    .venv/bin/python bench/bench_inference.py [--repeats 3000] [--no-compile] [--model M --tag T]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 import time
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import REPO, print_table, write_results
+from common import add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.classifiers.dcnn import DCNN
 from fault_monitor.inference import InferenceBackend
@@ -40,15 +40,18 @@ from fault_monitor.inference.backend import BATCH_CHUNK
 from fault_monitor.inference.factory import import_runtime, make_session
 from fault_monitor.inference.graph_cache import export_graph
 from fault_monitor.inference.lowering import FIRST_FORMS, lower
+from fault_monitor.model_io import ModelLoadError, describe_architecture, load_model
 
 LEVELS = ("ORT_ENABLE_BASIC", "ORT_ENABLE_EXTENDED", "ORT_ENABLE_ALL")
 
 
-def shipped_model() -> DCNN:
-    meta = json.loads((REPO / "models" / "dcnn.json").read_text())
-    module = DCNN(meta["window"], meta["channels"], len(meta["labels"]))
-    module.load_state_dict(torch.load(REPO / "models" / "dcnn.pt", map_location="cpu", weights_only=True))
-    return module.eval()
+def network(path: Path | None = None) -> DCNN:
+    """Return the DCNN of a model file (default: the shipped one) as the monitor loads it, checked."""
+    model = load_model(path)
+    if not isinstance(model.module, DCNN):
+        raise ModelLoadError(f"{model.path}: {describe_architecture(model.meta)}, not one DCNN: bench_inference times "
+                             "the forms of one DCNN")
+    return model.module.eval()
 
 
 def inputs(module: DCNN, batch: int, seed: int) -> np.ndarray:
@@ -246,29 +249,38 @@ def asinh_spellings(module: DCNN, repeats: int) -> list[dict]:
     return rows
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=3000, help="back-to-back batch-6 calls per variant")
     parser.add_argument("--no-compile", action="store_true", help="skip torch.compile (slow to compile)")
-    args = parser.parse_args()
+    parser.add_argument("--model", type=Path, default=None, help="a DCNN model .pt (default: the shipped one)")
+    add_tag_argument(parser)
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    try:
+        module = network(args.model)
+    except ModelLoadError as exc:
+        parser.error(f"--model: {exc}")
     torch.set_num_threads(1)
     warnings.simplefilter("ignore")   # the TorchScript exporter's and tracer's deprecation notes
     load_before = os.getloadavg()
     runtime, missing = import_runtime()
     rows, facts = [], {"onnxruntime": getattr(runtime, "__version__", f"missing: {missing}"),
                        "torch": torch.__version__}
-    for name, module in (("shipped", shipped_model()),):
+    for name, module in (("shipped" if args.model is None else "model", module),):
         print(f"{name}: DCNN({module.window}, {module.in_channels}, 10)", flush=True)
         model_rows, model_facts = measure_model(name, module, runtime, args.repeats, not args.no_compile)
         rows += model_rows
         facts.update({f"{name}: {k}" if not k.startswith(name) else k: v for k, v in model_facts.items()})
-    rows += asinh_spellings(shipped_model(), args.repeats)
+    rows += asinh_spellings(module, args.repeats)
     print_table(rows)
     for key, value in facts.items():
         print(f"{key}: {value}")
-    write_results("bench_inference", rows, {"threads": 1, "repeats": args.repeats, **facts,
-                                            "load_average_1min_before_after": [round(load_before[0], 2),
-                                                                               round(os.getloadavg()[0], 2)]})
+    load_after = os.getloadavg()
+    write_results(tagged("bench_inference", args.tag), rows,
+                  {"threads": 1, "repeats": args.repeats, **facts, "model": str(args.model or "models/dcnn.pt"),
+                   "load_average_1min_before_after": [round(load_before[0], 2), round(load_after[0], 2)]})
 
 
 if __name__ == "__main__":

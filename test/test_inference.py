@@ -388,3 +388,28 @@ def test_default_cache_directory(monkeypatch, tmp_path):
     assert default_cache_dir() == tmp_path / "xdg" / "fault_monitor" / "onnx"
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "explicit"))
     assert default_cache_dir() == tmp_path / "explicit"
+
+
+def test_bench_inference_times_any_dcnn_and_refuses_bad_input_by_name(tmp_path, monkeypatch, capsys):
+    """bench_inference read models/dcnn.pt only (no --model): a lead could not be timed by the same bench."""
+    import torch
+
+    from conftest import REPO, load_script
+    from model_fixtures import write_untrained_model
+
+    monkeypatch.syspath_prepend(str(REPO / "bench"))
+    bench = load_script(REPO / "bench" / "bench_inference.py")
+    shipped = bench.network()
+    meta = json.loads((REPO / "models" / "dcnn.json").read_text())
+    weights = torch.load(REPO / "models" / "dcnn.pt", map_location="cpu", weights_only=True)
+    assert (shipped.window, shipped.in_channels) == (meta["window"], meta["channels"])
+    assert all(torch.equal(shipped.state_dict()[k], v) for k, v in weights.items())
+    lead = bench.network(write_untrained_model(tmp_path / "lead.pt"))
+    assert lead.window > 0 and not torch.equal(next(lead.parameters()), next(shipped.parameters()))
+    for args, expected in [(["--model", str(tmp_path / "none.pt")], "none.pt: model file not found"),
+                           (["--repeats", "0"], "--repeats must be >= 1"),
+                           (["--tag", "../x"], "letters, digits")]:
+        with pytest.raises(SystemExit) as exit_info:
+            bench.main(args)
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)
