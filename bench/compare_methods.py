@@ -22,6 +22,7 @@ data/bench_cache/, the fixed choices); the N1 sweep is bench/sweep_window.py.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import replace
@@ -64,7 +65,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--cache", type=Path, default=None,
                         help="default data/bench_cache (quick: data/bench_quick/cache)")
     parser.add_argument("--workers", type=int, default=2, help="processes building the windows' signals")
+    parser.add_argument("--restart-jump-deg", type=float, default=0.0,
+                        help="the residual input's sensor fit restarts at a position step above this (degrees; "
+                        "default 0, never: the recipe of the tables before 2026-12-25; `make model` ships 0.1)")
     args = parser.parse_args(argv)
+    if not (math.isfinite(args.restart_jump_deg) and args.restart_jump_deg >= 0):
+        parser.error(f"--restart-jump-deg must be a finite angle >= 0 degrees, got {args.restart_jump_deg}")
     for flag, value in (("--seeds", args.seeds), ("--baseline-epochs", args.baseline_epochs),
                         ("--baseline-max-per-class", args.baseline_max_per_class), ("--workers", args.workers)):
         if value is not None and value < 1:   # the baselines' were a TrainConfigError traceback mid-run
@@ -81,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                                 seed_protocols=tuple(args.seed_protocols), seeds=args.seeds,
                                 variant_protocols=tuple(args.variant_protocols),
                                 noise_protocols=tuple(args.noise_protocols), baseline=baseline,
-                                workers=args.workers)
+                                workers=args.workers, restart_jump_deg=args.restart_jump_deg)
     settings = replace(settings, **{k: v for k, v in (("results", args.results), ("cache", args.cache)) if v})
     settings.results.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(THREADS)

@@ -184,3 +184,25 @@ def test_offset_evidence_reads_the_cached_run_and_counts_every_observable_offset
     assert sum(r["healthy_windows"] for r in healthy) == int(((predictions["truth"] == CODES.index("F10")) &
                                                               np.array(beside)).sum())
     assert all(r["abs_offset_z_p50"] <= r["abs_offset_z_p99"] for r in healthy)
+
+
+def test_the_restart_setting_reaches_the_residual_input_and_keys_its_own_cache(settings, store):
+    """`--restart-jump-deg 0.1` (the shipped recipe) must build other windows than the tables made without it."""
+    restarted = WindowStore(replace(settings, restart_jump_deg=0.1))
+    assert restarted.spec("paper", "e").residual.estimator.restart_jump == pytest.approx(np.radians(0.1))
+    assert store.spec("paper", "e").residual.estimator.restart_jump == 0.0
+    assert restarted.key("paper", 512, "e") != store.key("paper", 512, "e")
+    # the restarted estimate is the offset, so its observability may rule an offset out (as `train` sets it)
+    assert restarted.observability("paper", 512).offset_rule_out
+    assert not store.observability("paper", 512).offset_rule_out
+    calibrations = sorted(p.name for p in (settings.cache / "calibration").glob("paper_residual_*.json"))
+    assert len(calibrations) == 2 and sum(name.endswith("_restart0.1.json") for name in calibrations) == 1
+
+
+def test_the_cli_refuses_a_restart_step_that_is_not_an_angle(capsys):
+    cli = load_script(REPO / "bench" / "compare_methods.py")
+    for value in ("-0.1", "nan", "inf"):
+        with pytest.raises(SystemExit):
+            cli.parse(["--stage", "seeds", "--restart-jump-deg", value])
+        assert "--restart-jump-deg must be a finite angle >= 0 degrees" in capsys.readouterr().err
+    assert cli.parse(["--stage", "seeds", "--restart-jump-deg", "0.1"]).restart_jump_deg == 0.1

@@ -7,7 +7,8 @@
   70/20/10 at random over windows (split seed 0, the seed's protocol: it leaks);
   generalization hop 64, split by episode (the dataset's 70/15/15). The residual input is
   calibrated exactly as `train` does (train.input_spec, train.calibrate_observability) and its
-  training windows drop the command stream with train's share (DEFAULT_COMMAND_DROPOUT).
+  training windows drop the command stream with train's share (DEFAULT_COMMAND_DROPOUT); its
+  sensor fit restarts at an onset step when `restart_jump_deg` says so (the shipped recipe's 0.1°).
 - Training: training.fit with the shipped model's recipe (`make model`: 30 epochs, 2000
   windows per class and epoch, patience 8), one torch thread (two OpenMP threads spin-wait
   on a shared two-core machine). The torch methods other than the DCNN get a smaller budget
@@ -74,6 +75,9 @@ class Settings:
     noise_protocols: tuple[str, ...] = tuple(PROTOCOL_HOP)
     baseline: dict = field(default_factory=lambda: dict(BASELINE_RECIPE))   # TrainConfig overrides: ANN, LeNet-5, LSTM
     workers: int = 2                                   # processes building the windows' signals
+    # The residual input's sensor fit restarts at a position step above this (degrees; 0: never, the
+    # recipe every table before 2026-12-25 was made with; `make model` ships 0.1 since 2026-12-24).
+    restart_jump_deg: float = 0.0
 
     def data(self, protocol: str) -> Path:
         return self.paper_data if protocol == "paper" else self.generalization_data

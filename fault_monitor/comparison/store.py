@@ -92,11 +92,14 @@ class WindowStore:
         v = INPUTS[variant]
         if v.kind != "residual":
             return input_spec(self.dataset(protocol), v.kind, v.context)
-        path = self.root / "calibration" / f"{protocol}_residual_{digest(self.identity(protocol))}.json"
+        restart = self.settings.restart_jump_deg
+        # Without a restart the file keeps its name from before the setting: the cached tables still match.
+        tag = digest(self.identity(protocol)) + (f"_restart{restart:g}" if restart else "")
+        path = self.root / "calibration" / f"{protocol}_residual_{tag}.json"
         if path.is_file():
             residual = ResidualConfig.from_dict(json.loads(path.read_text()))
         else:
-            residual = input_spec(self.dataset(protocol), "residual", True).residual
+            residual = input_spec(self.dataset(protocol), "residual", True, restart_jump_deg=restart).residual
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(residual.to_dict(), indent=1) + "\n")
         joints = len(self.dataset(protocol).header.get("joint_names", ())) or 6
