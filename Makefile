@@ -54,7 +54,8 @@ $(UNSEEN): | $(STAMP)
 
 # Validation episodes for the operating point (a third seed, no mismatch): where the shipped
 # class-wise powers were confirmed against the runner-up and F8's was chosen (README, "The operating point":
-# the two grids, results/operating_point_search_*).
+# the two grids, results/operating_point_search_*), and the offset rule-out's wait after a restart
+# (README, "An offset ruled out too early": the settle grid).
 VALIDATION := data/validation/dataset.json
 $(VALIDATION): | $(STAMP)
 	$(BIN)/generate_dataset --protocol generalization --episodes 100 --seed 20261223 --out data/validation
@@ -64,6 +65,7 @@ validation: $(STAMP) $(VALIDATION)
 		--tag f8_f9_validation
 	$(BIN)/python bench/operating_point_search.py --data data/validation --vary F6=0.25,0.5,0.75 F8=0.25,0.5 \
 		--tag f6_f8_validation
+	$(BIN)/python bench/operating_point_search.py --data data/validation --settle 0,1,2,3,4,6 --tag settle_validation
 
 # Benchmarks quoted in README.md (each prints its figures and writes results/).
 bench: $(STAMP) $(GENERALIZATION)

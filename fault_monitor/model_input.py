@@ -16,8 +16,9 @@ Input kinds, recorded in the model's metadata ("input"):
   and a flag saying whether /joint_commands was there. Without commands r_a, tau_cmd and
   dSensor are undefined: they are zero and the flag is 0 (the model is trained with such
   windows too, to give the sensor-side diagnosis alone). One more per-joint signal,
-  `offset_gain_corr` (the correlation of the joint's offset and gain estimates), is there for
-  observability.py and never enters the classifier: models before it keep their input.
+  `offset_gain_corr` (the correlation of the joint's offset and gain estimates), and `fit_age`
+  (seconds of samples in the sensor fit since it last forgot its past) are there for
+  observability.py and never enter the classifier: models before them keep their input.
 - "fused" and "two_channel": Eq. 12 of the seed paper (fusion.py), kept for the comparison;
   with context, every joint's channels rotated and a one-hot, as before.
 """
@@ -35,9 +36,9 @@ from fault_monitor.residuals import ResidualConfig
 KINDS = ("residual", "fused", "two_channel")
 # Per-joint signals of the residual input (stage 1), from the streams and residuals.py.
 RESIDUAL_SIGNALS = ("r_a", "tau_cmd", "delta_sensor", "jump", "r_m", "offset_std", "gain_std", "offset_z", "gain_z",
-                    "offset_single", "gain_single", "frozen", "offset_gain_corr")
+                    "offset_single", "gain_single", "frozen", "offset_gain_corr", "fit_age")
 # Read by observability.py only, never by the classifier (models before them keep their input).
-OBSERVABILITY_SIGNALS = ("offset_gain_corr",)
+OBSERVABILITY_SIGNALS = ("offset_gain_corr", "fit_age")
 _SIGNAL_AT = {name: i for i, name in enumerate(RESIDUAL_SIGNALS)}
 CLASSIFIER_SIGNALS = tuple(name for name in RESIDUAL_SIGNALS if name not in OBSERVABILITY_SIGNALS)
 COMMAND_SIGNALS = ("r_a", "tau_cmd", "delta_sensor")       # undefined without /joint_commands
@@ -46,7 +47,7 @@ CONTEXT_SIGNALS = ("offset_single", "gain_single", "frozen")   # every joint's, 
 WINDOW_FEATURES = ("actuator_gain", "actuator_gain_z", "actuator_offset_z")   # per window, actuator_fit()
 STREAMS_NEEDED = {"residual": ("q_sensor", "v_sensor", "tau_meas", "q_ref", "tau_cmd", "r_m", "jump", "offset",
                                "offset_std", "gain", "gain_std", "offset_single", "gain_single", "misfit",
-                               "offset_gain_corr"),
+                               "offset_gain_corr", "fit_age"),
                   "fused": ("q_sensor", "q_ref", "tau_meas"), "two_channel": ("q_sensor", "q_ref", "tau_meas")}
 
 
@@ -119,7 +120,7 @@ class InputSpec:
         out[..., at["r_a"], :] = streams["tau_meas"] - streams["tau_cmd"]
         out[..., at["delta_sensor"], :] = streams["q_sensor"] - streams["q_ref"]
         for name in ("tau_cmd", "jump", "r_m", "offset_std", "gain_std", "offset_single", "gain_single",
-                     "offset_gain_corr"):
+                     "offset_gain_corr", "fit_age"):
             out[..., at[name], :] = streams[name]
         out[..., at["offset_z"], :] = streams["offset"] / (streams["offset_std"] * streams["misfit"])
         out[..., at["gain_z"], :] = streams["gain"] / (streams["gain_std"] * streams["misfit"])

@@ -22,6 +22,9 @@ correlation rho of the joint's own offset and gain estimates:
   below offset_min. The data exclude every offset of the fault model, whatever the network
   says. It needs an estimate that restarts at an onset (sensor_estimator.py `restart_jump`):
   a fit through the onset keeps the healthy past and reads a real offset small for seconds.
+  With `offset_rule_out_settle_s` it also waits until the fit has gathered that long since it
+  last forgot its past (`fit_age` over the whole window): the settling right after the step
+  biases the estimate (a 1.4 degree offset on wrist1_joint read 0.5 +- 0.06 degrees for 1 s).
 - actuator gain (r_a = (rho - 1) tau_cmd): hidden when (1 - rho_max) RMS(tau_cmd) is below
   z torque-noise standard errors over the window (no torque demanded); told from an offset
   only when tau_cmd varies: (1 - rho_max) std(tau_cmd) against the same bound.
@@ -46,7 +49,7 @@ from fault_monitor.labels import LABELS, FaultKind, FaultLabel, label_for_kinds
 
 SIGNAL = {"r_a": 0, "tau_cmd": 1, "delta_sensor": 2, "jump": 3, "r_m": 4, "offset_std": 5, "gain_std": 6,
           "offset_z": 7, "gain_z": 8, "offset_single": 9, "gain_single": 10, "frozen": 11,
-          "offset_gain_corr": 12}   # model_input.RESIDUAL_SIGNALS
+          "offset_gain_corr": 12, "fit_age": 13}   # model_input.RESIDUAL_SIGNALS
 # Preference among twins: what the label says when the physics cannot decide.
 _RANK = {FaultKind.HEALTHY: 0, FaultKind.OFFSET: 1, FaultKind.GAIN: 2, FaultKind.MALFUNCTION: 3}
 HIDDEN_MODES = ("sensor_offset", "sensor_gain", "actuator_gain", "actuator_gain_vs_offset", "actuator",
@@ -83,13 +86,25 @@ class ObservabilityConfig:
     # healthy twin (tracker.py). Off for models whose estimator fits through an onset (before
     # `restart_jump`) or deflates its z-scores by the misfit: their estimate is not the offset.
     offset_rule_out: bool = False
+    # The rule-out waits this long (s) after the fit last forgot its past (a restart at an onset,
+    # the start of a stream): until then the fit is dominated by the closed loop's settling from
+    # the step and a real offset can read half its size, with a small standard error (README,
+    # "An offset ruled out too early"). 0: at once (models before it).
+    offset_rule_out_settle_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        settle = self.offset_rule_out_settle_s
+        if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not (math.isfinite(settle)
+                                                                                    and settle >= 0):
+            raise ValueError(f"observability offset_rule_out_settle_s must be a finite number of seconds >= 0, "
+                             f"got {settle!r}")
 
     def to_dict(self) -> dict:
         return {"z": self.z, "offset_min": self.offset_min, "offset_max": self.offset_max, "kappa_min": self.kappa_min,
                 "actuator_gain_min": self.actuator_gain_min, "torque_noise": list(self.torque_noise),
                 "jump_threshold": self.jump_threshold, "offset_floor": list(self.offset_floor),
                 "gain_floor": list(self.gain_floor), "gain_vs_offset": self.gain_vs_offset,
-                "offset_rule_out": self.offset_rule_out}
+                "offset_rule_out": self.offset_rule_out, "offset_rule_out_settle_s": self.offset_rule_out_settle_s}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ObservabilityConfig":
@@ -102,7 +117,8 @@ class ObservabilityConfig:
                    float(d["kappa_min"]), float(d["actuator_gain_min"]),
                    tuple(float(x) for x in d["torque_noise"]), float(d["jump_threshold"]),
                    tuple(float(x) for x in d.get("offset_floor", (0.0,) * joints)),
-                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)), **flags)
+                   tuple(float(x) for x in d.get("gain_floor", (0.0,) * joints)), **flags,
+                   offset_rule_out_settle_s=d.get("offset_rule_out_settle_s", 0.0))   # models before: at once
 
 
 def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | bool,
@@ -143,7 +159,10 @@ def hidden_modes(signals: np.ndarray, joint: np.ndarray, commands: np.ndarray | 
     out[:, MODE["sensor_offset"]] = after_onset & ~jumped
     if config.offset_rule_out:    # the estimate (rad, misfit 1) and its margin
         estimate = np.abs((signals[:, SIGNAL["offset_z"]] * offset_std).mean(axis=-1))
-        out[:, MODE["sensor_offset_ruled_out"]] = (estimate + marginal_error < config.offset_min) & ~jumped
+        settled = True
+        if config.offset_rule_out_settle_s > 0:
+            settled = signals[:, SIGNAL["fit_age"]].min(axis=-1) >= config.offset_rule_out_settle_s
+        out[:, MODE["sensor_offset_ruled_out"]] = (estimate + marginal_error < config.offset_min) & ~jumped & settled
     out[:, MODE["sensor_gain"]] = ((gain_std * alone).mean(axis=-1) * gain_z > kappa_min) & ~jumped
     out[:, MODE["actuator_gain"]] = present & (gain_min * rms < bound)
     out[:, MODE["actuator_gain_vs_offset"]] = present & (gain_min * spread < bound)

@@ -62,7 +62,7 @@ JACOBIAN_EVERY = 10                 # samples between evaluations of the dynamic
 WARM_UP_SAMPLES = 60                # three filter time constants before a residual counts
 TORQUE_LEADS = (0, 1)
 RESIDUAL_FIELDS = ("r_m", "jump", "offset", "offset_std", "gain", "gain_std", "offset_single", "gain_single",
-                   "misfit", "offset_gain_corr")
+                   "misfit", "offset_gain_corr", "fit_age")
 
 
 def is_torque_lead(value: object) -> bool:

@@ -95,7 +95,11 @@ class SensorEstimates:
     standard errors are marginal (every other parameter free): whether an offset can be told
     from SOME gain. With the correlation rho, std * sqrt(1 - rho^2) is the standard error with
     the joint's other sensor parameter held at zero: whether it can be told from healthy. A
-    joint whose angle barely moves has rho near +-1: its gain reads as an offset.
+    joint whose angle barely moves has rho near +-1: its gain reads as an offset. `fit_age` (s)
+    is how long the fit has gathered samples since it last forgot its past (a reset or a
+    restart; the same for every joint): right after a restart the fit is still dominated by the
+    closed loop's settling from the step, which its offset regressor (the static torque's
+    derivative) does not model, and its estimate may be confidently wrong (observability.py).
     """
 
     offset: np.ndarray
@@ -106,6 +110,7 @@ class SensorEstimates:
     gain_single: np.ndarray
     misfit: np.ndarray
     offset_gain_corr: np.ndarray
+    fit_age: np.ndarray
 
 
 class SensorFaultEstimator:
@@ -129,6 +134,7 @@ class SensorFaultEstimator:
         self._rows = 0.0            # weighted number of residual rows
         self._held = (np.zeros(n), self._prior_std.copy(), 1.0, np.zeros(self.joints))
         self.restarts = 0           # times the fit forgot its past at a position step
+        self._fit_samples = 0       # samples gathered since the fit last forgot its past
 
     def update(self, offset_regressor: np.ndarray, gain_regressor: np.ndarray, residual: np.ndarray,
                jump: np.ndarray | None = None) -> SensorEstimates:
@@ -186,8 +192,20 @@ class SensorFaultEstimator:
         self.samples += t
         self.restarts += int(restarts.size)
         misfit = np.repeat(misfit[:, None], j, axis=1)
+        age = self._fit_ages(t, restarts)
         return SensorEstimates(theta[:, :j], std[:, :j], theta[:, j:], std[:, j:], single[:, :j] / misfit,
-                               single[:, j:] / misfit, misfit, corr)
+                               single[:, j:] / misfit, misfit, corr,
+                               np.repeat((age * SAMPLE_PERIOD_S)[:, None], j, axis=1))
+
+    def _fit_ages(self, t: int, restarts: np.ndarray) -> np.ndarray:
+        """(T,) samples in the fit at each of the next t samples: counted from 1 at a restart, carried otherwise."""
+        index = np.arange(t)
+        latest = np.full(t, -1)
+        latest[restarts] = restarts
+        latest = np.maximum.accumulate(latest)
+        age = np.where(latest >= 0, index - latest + 1, self._fit_samples + index + 1)
+        self._fit_samples = int(age[-1]) if t else self._fit_samples
+        return age
 
     def _decayed_sum(self, x: np.ndarray, state: np.ndarray, restarts: np.ndarray) -> np.ndarray:
         """Exponentially weighted running sum of x along time from `state`, forgotten before each restart."""

@@ -40,6 +40,10 @@ DEFAULT_WINDOW = 512
 DEFAULT_HOP = 64
 DEFAULT_COMMAND_DROPOUT = 0.2
 CALIBRATION_EPISODES = 24
+# The offset rule-out waits this many estimator time constants after the fit forgot its past
+# (observability.py `offset_rule_out_settle_s`; 3 s at 0.5 s, chosen on validation episodes among
+# 0-6 s, README "An offset ruled out too early"): the onset's settling then weighs e^-6 in the fit.
+RULE_OUT_SETTLE_TIME_CONSTANTS = 6.0
 
 
 def calibrate_residual_noise(dataset: Dataset, config: ResidualConfig = ResidualConfig(),
@@ -67,8 +71,10 @@ def calibrate_observability(dataset: Dataset, spec: InputSpec, window: int,
     """
     if spec.kind != "residual":
         return ObservabilityConfig(gain_vs_offset=gain_vs_offset)
-    config = ObservabilityConfig(gain_vs_offset=gain_vs_offset,
-                                 offset_rule_out=spec.residual.estimator.estimate_is_the_offset)
+    rule_out = spec.residual.estimator.estimate_is_the_offset
+    settle = RULE_OUT_SETTLE_TIME_CONSTANTS * spec.residual.estimator.time_constant_s if rule_out else 0.0
+    config = ObservabilityConfig(gain_vs_offset=gain_vs_offset, offset_rule_out=rule_out,
+                                 offset_rule_out_settle_s=settle)
     names = tuple(dataset.header.get("joint_names", ()))
     healthy = [r for r in dataset.records if r.spec.get("label") == "F10" and r.split in ("train", None)][:episodes]
     offsets, gains = [], []

@@ -107,6 +107,8 @@ def test_pickled_code_is_refused(tmp_path, model_path):
     ({"observability.offset_rule_out": 1}, "offset_rule_out must be true or false, got 1"),
     # the rule reads the estimate as the offset: wrong for a fit through the onset (this fixture's)
     ({"observability.offset_rule_out": True}, "offset_rule_out needs a sensor fit that restarts at an onset"),
+    ({"observability.offset_rule_out_settle_s": "3"}, "offset_rule_out_settle_s must be a finite number of seconds"),
+    ({"observability.offset_rule_out_settle_s": -1}, "offset_rule_out_settle_s must be a finite number of seconds"),
 ])
 def test_bad_metadata_is_refused_with_the_reason(model_path, changes, message):
     edit_metadata(model_path, **changes)
@@ -250,4 +252,23 @@ def test_set_operating_point_refuses_bad_powers_and_writes_nothing(model_path, c
     assert code not in (0, None)
     captured = capsys.readouterr()
     assert expected in (captured.err + str(code)), (captured, code)
+    assert metadata_path(model_path).read_text() == before
+
+
+def test_set_rule_out_settle_writes_the_wait_and_keeps_the_weights(model_path, capsys):
+    tool = load_script(REPO / "tools" / "set_rule_out_settle.py")
+    assert tool.main(["--model", str(model_path), "--seconds", "3"]) == 2     # no rule-out on this fixture
+    assert "has no offset rule-out" in capsys.readouterr().err
+    edit_metadata(model_path, **{"input.residual.estimator.restart_jump": 0.0017,
+                                 "observability.offset_rule_out": True})
+    digest = sha256_of(model_path)
+    assert tool.main(["--model", str(model_path), "--seconds", "3"]) == 0
+    model = load_model(model_path)
+    assert model.observability.offset_rule_out_settle_s == 3.0 and sha256_of(model_path) == digest
+    assert "waits 3 s" in capsys.readouterr().out
+    before = metadata_path(model_path).read_text()
+    for bad in ("-1", "nan"):
+        with pytest.raises(SystemExit):
+            tool.main(["--model", str(model_path), "--seconds", bad])
+        assert "--seconds must be a finite number of seconds >= 0" in capsys.readouterr().err
     assert metadata_path(model_path).read_text() == before

@@ -194,6 +194,37 @@ def test_an_estimate_that_excludes_every_fault_offset_rules_the_offset_out():
     assert codes(ambiguity_set(get_label("F2"), hidden("sensor_offset_ruled_out"))) == ["F2"]
 
 
+def test_the_rule_out_waits_for_the_fit_to_settle_after_it_forgot_its_past():
+    """Unseen episode 20 (seed 20261215): a 1.38 deg F8 on wrist1_joint read 0.5 +- 0.06 deg 0.4 s after the onset.
+
+    Ruled out there, the monitor counted F6 for 8 windows. With offset_rule_out_settle_s the rule
+    waits until every sample of the window has that much fit behind it.
+    """
+    from fault_monitor.observability import SIGNAL
+
+    ruled_out, joint = MODE["sensor_offset_ruled_out"], np.array([3])
+    at_once = ObservabilityConfig(offset_rule_out=True)
+    waiting = ObservabilityConfig(offset_rule_out=True, offset_rule_out_settle_s=2.0)
+    window = offset_window(np.radians(0.5), np.radians(0.06))
+    window[0, SIGNAL["fit_age"]] = np.linspace(0.4, 0.9, window.shape[-1])    # 0.4 s after the restart
+    assert hidden_modes(window, joint, True, at_once)[0][ruled_out]
+    assert not hidden_modes(window, joint, True, waiting)[0][ruled_out]
+    window[0, SIGNAL["fit_age"]] = np.linspace(2.0, 2.5, window.shape[-1])
+    assert hidden_modes(window, joint, True, waiting)[0][ruled_out]
+    window[0, SIGNAL["fit_age"], -1] = 0.001                                   # a restart in its last sample
+    assert not hidden_modes(window, joint, True, waiting)[0][ruled_out]
+
+
+def test_models_before_the_settling_wait_rule_out_at_once_and_bad_waits_are_refused():
+    saved = ObservabilityConfig(offset_rule_out=True, offset_rule_out_settle_s=2.0).to_dict()
+    assert ObservabilityConfig.from_dict(saved).offset_rule_out_settle_s == 2.0
+    del saved["offset_rule_out_settle_s"]
+    assert ObservabilityConfig.from_dict(saved).offset_rule_out_settle_s == 0.0
+    for bad in (-1.0, float("nan"), float("inf"), True, "2"):
+        with pytest.raises(ValueError, match="offset_rule_out_settle_s must be a finite number of seconds >= 0"):
+            ObservabilityConfig.from_dict(saved | {"offset_rule_out_settle_s": bad})
+
+
 def test_a_window_counts_an_offset_its_data_exclude_as_the_healthy_twin():
     """window_label: what the tracker counts a window as and evaluate scores beside the network's word."""
     ruled_out, largest = hidden("sensor_offset_ruled_out"), hidden("sensor_offset", "sensor_offset_largest")

@@ -185,3 +185,19 @@ def test_the_offset_gain_correlation_is_a_correlation(robot):
     _, b = run(robot, "F2", 2)
     corr = b.offset_gain_corr[WARM_UP_SAMPLES + 10:]
     assert np.all(np.abs(corr) <= 1.0) and np.abs(corr).max() > 0.5
+
+
+def test_the_fit_age_counts_the_samples_since_the_fit_last_forgot_its_past(robot):
+    """fit_age (s): from the stream's start, from 1 ms again at a restart; the same for every joint."""
+    out, _ = run(robot, "F2", 1)
+    streams = out["q_sensor"], out["v_sensor"], out["tau_meas"]
+    plain = ResidualFilter(robot).process(*streams).fit_age
+    assert np.allclose(plain[:, 0], np.arange(1, 5001) * 1e-3) and np.all(plain == plain[:, :1])
+    f = ResidualFilter(robot, RESTARTING)
+    age = f.process(*streams).fit_age[:, 0]
+    step = int(np.flatnonzero(np.diff(age) < 0)[0]) + 1     # the onset's step: the one restart
+    assert f.estimator.restarts == 1 and abs(step - ONSET) <= 1
+    assert age[step] == pytest.approx(1e-3) and age[-1] == pytest.approx((5000 - step) * 1e-3)
+    assert np.allclose(age[:step], np.arange(1, step + 1) * 1e-3)
+    f.reset()
+    assert f.process(*(s[:10] for s in streams)).fit_age[-1, 0] == pytest.approx(0.010)

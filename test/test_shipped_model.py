@@ -5,8 +5,10 @@ Size, metadata, accuracy on data it never saw, and the monitor with it next to a
 
 from __future__ import annotations
 
+import copy
 import json
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from fault_monitor.labels import CODES, HEALTHY
 from fault_monitor.metrics import ceiling, observability_summary, observable_windows, summarize
 from fault_monitor.model_io import class_powers, describe_operating_point, load_model
 from fault_monitor.observability import MODE, window_labels
+from fault_monitor.windows import assign_visibility
 from sim_joint.generate_dataset import generate
 from sim_joint.robot import JOINT_NAMES
 
@@ -205,8 +208,12 @@ def test_operating_point_search_scores_as_evaluate_does(model, evaluated, bench_
     f8_power = class_powers(model.meta["operating_point"])[CODES.index("F8")]
     grid = bench.parse_vary([f"F8={f8_power},0"])
     own, moved = bench.points(model.meta["operating_point"], grid)
-    row = bench.score(windows, logits, own, model.path)
-    seen = summary["observability"]
+    settle = model.observability.offset_rule_out_settle_s
+    row = bench.score(windows, logits, own, model.path, settle)
+    seen, counted = summary["observability"], summary["monitor_window_labels"]
+    assert row["counted_observable_balanced_%"] == round(100 * counted["observable_balanced_accuracy"], 3)
+    assert row["counted_set_accuracy_%"] == round(100 * counted["set_accuracy"], 2)
+    assert row["rule_out_settle_s"] == settle
     assert row["observable_balanced_%"] == round(100 * seen["observable_balanced_accuracy"], 2)
     assert row["balanced_%"] == round(100 * summary["balanced_accuracy"], 2)
     assert row["set_accuracy_%"] == round(100 * seen["set_accuracy"], 2)
@@ -216,10 +223,16 @@ def test_operating_point_search_scores_as_evaluate_does(model, evaluated, bench_
     shifted = model.log_prior.copy()
     shifted[CODES.index("F8")] = 0.0
     expected = (logits + shifted).argmax(1)
-    row = bench.score(windows, logits, moved, model.path)
+    row = bench.score(windows, logits, moved, model.path, settle)
     f8 = (windows.truth == CODES.index("F8")) & observable_windows(windows.truth, windows.hidden)
     assert row["F8_%"] == round(100 * float((expected[f8] == CODES.index("F8")).mean()), 1)
     assert "(F8 0)" in row["point"]
+    # --settle recomputes the hidden modes: waiting forever, no window's offset is ruled out
+    waiting = copy.copy(windows)
+    waiting.hidden, waiting.label = windows.hidden.copy(), windows.label.copy()   # the fixture's stay as they are
+    assign_visibility(waiting, replace(model.observability, offset_rule_out_settle_s=1e6))
+    assert not waiting.hidden[:, MODE["sensor_offset_ruled_out"]].any()
+    assert bench.score(waiting, logits, own, model.path, 1e6)["rule_out_settle_s"] == 1e6
 
 
 @pytest.mark.parametrize("script, args, expected", [
@@ -237,6 +250,10 @@ def test_operating_point_search_scores_as_evaluate_does(model, evaluated, bench_
     ("operating_point_search", ["--vary", "F8=0.25,nan"], "powers must lie in [0, 4]"),
     ("operating_point_search", ["--vary", "F8=5"], "powers must lie in [0, 4]"),
     ("operating_point_search", ["--vary", "F8=0.25", "F8=0.5"], "names F8 twice"),
+    ("operating_point_search", [], "give --vary, --settle or both"),
+    ("operating_point_search", ["--settle", "0,-1"], "seconds must be finite and >= 0"),
+    ("operating_point_search", ["--settle", "0,nan"], "seconds must be finite and >= 0"),
+    ("operating_point_search", ["--settle", "two"], "expected S1,S2,... seconds"),
 ])
 def test_bench_scripts_refuse_bad_input_by_name(tmp_path, capsys, unseen, bench_script, script, args, expected):
     with pytest.raises(SystemExit) as exit_info:

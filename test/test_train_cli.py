@@ -102,4 +102,7 @@ def test_the_offset_rule_out_comes_with_an_estimator_that_restarts_at_an_onset(o
     data = Dataset(one_episode_dataset)
     for restart, scaled, expected in ((0.1, False, True), (0.0, False, False), (0.1, True, False)):
         spec = input_spec(data, "residual", True, misfit_scaling=scaled, restart_jump_deg=restart)
-        assert calibrate_observability(data, spec, 512).offset_rule_out is expected
+        config = calibrate_observability(data, spec, 512)
+        assert config.offset_rule_out is expected
+        # and it waits 6 of the estimator's time constants after the fit forgot its past (3 s)
+        assert config.offset_rule_out_settle_s == (3.0 if expected else 0.0)
