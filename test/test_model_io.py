@@ -257,8 +257,9 @@ def test_set_operating_point_refuses_bad_powers_and_writes_nothing(model_path, c
 
 def test_set_rule_out_settle_writes_the_wait_and_keeps_the_weights(model_path, capsys):
     tool = load_script(REPO / "tools" / "set_rule_out_settle.py")
-    assert tool.main(["--model", str(model_path), "--seconds", "3"]) == 2     # no rule-out on this fixture
-    assert "has no offset rule-out" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:                                   # no rule-out on this fixture
+        tool.main(["--model", str(model_path), "--seconds", "3"])
+    assert refused.value.code == 2 and "has no offset rule-out" in capsys.readouterr().err
     edit_metadata(model_path, **{"input.residual.estimator.restart_jump": 0.0017,
                                  "observability.offset_rule_out": True})
     digest = sha256_of(model_path)

@@ -32,14 +32,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         model = load_model(args.model)
     except ModelLoadError as exc:
-        print(f"set_rule_out_settle: {exc}", file=sys.stderr)
-        return 2
+        parser.error(f"--model: {exc}")
+    if not model.observability.offset_rule_out:
+        parser.error(f"--model {model.path}: has no offset rule-out (its sensor fit does not restart at an onset): "
+                     "there is nothing to wait for")
     path = metadata_path(model.path)
     meta = json.loads(path.read_text())
-    if not (meta.get("observability") or {}).get("offset_rule_out"):
-        print(f"set_rule_out_settle: {path}: this model has no offset rule-out (its sensor fit does not restart "
-              "at an onset): there is nothing to wait for", file=sys.stderr)
-        return 2
     meta["observability"]["offset_rule_out_settle_s"] = args.seconds
     check_metadata(meta, path)    # refused before anything is written
     path.write_text(json.dumps(meta, indent=2, sort_keys=False) + "\n")
