@@ -35,7 +35,7 @@ from common import add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.evaluate import evaluate
 from fault_monitor.labels import CODES
-from fault_monitor.model_io import ModelLoadError, load_model
+from fault_monitor.model_io import load_model_or_refuse
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import feed_arrays
 from fault_monitor.robot_model import RobotParameters, build_robot_model
@@ -164,10 +164,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(problem)
     if args.episodes < 1 or not (math.isfinite(args.healthy_minutes) and args.healthy_minutes > 0):
         parser.error(f"--episodes must be >= 1 and --healthy-minutes > 0, got {args.episodes}, {args.healthy_minutes}")
-    try:
-        model = load_model(args.model)
-    except ModelLoadError as exc:
-        parser.error(f"--model: {exc}")
+    model = load_model_or_refuse(parser, args.model)
     model.use_backend(threads=1)
     rows, started = [], time.perf_counter()
     examples: dict[str, dict] = {}   # each level's false alarms (all identified, the first 20 with the URDF alone)

@@ -30,7 +30,7 @@ import numpy as np
 from common import REPO, add_tag_argument, print_table, tagged, write_results
 
 from fault_monitor.labels import FAULTS, FaultKind
-from fault_monitor.model_io import ModelLoadError, load_model
+from fault_monitor.model_io import load_model_or_refuse
 from fault_monitor.pipeline import MonitorPipeline, PipelineConfig
 from fault_monitor.pipeline.feed import feed_arrays
 from fault_monitor.replay.offline import replay_offline
@@ -87,10 +87,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--onsets-per-class must be >= 0 (0: the healthy minutes alone), got {args.onsets_per_class}")
     if not (math.isfinite(args.healthy_minutes) and args.healthy_minutes > 0):
         parser.error(f"--healthy-minutes must be > 0, got {args.healthy_minutes}")
-    try:
-        model = load_model(args.model)
-    except ModelLoadError as exc:
-        parser.error(f"--model: {exc}")
+    model = load_model_or_refuse(parser, args.model)
     model.use_backend(threads=1)
     rng = np.random.default_rng(515)
     started = time.perf_counter()

@@ -34,8 +34,8 @@ from common import REPO, add_tag_argument, print_table, tagged, write_results
 from fault_monitor.dataset import Dataset, DatasetError
 from fault_monitor.labels import CODES, MAX_ALPHA, get_label
 from fault_monitor.metrics import healthy_claims, observability_summary, summarize
-from fault_monitor.model_io import (LoadedModel, ModelLoadError, class_powers,
-                                    describe_operating_point, load_model, log_prior_of, probabilities)
+from fault_monitor.model_io import (LoadedModel, class_powers, describe_operating_point, load_model_or_refuse,
+                                    log_prior_of, probabilities)
 from fault_monitor.observability import window_labels
 from fault_monitor.windows import WindowSet, assign_visibility, build_windows
 
@@ -139,10 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if not (args.data / "dataset.json").is_file():
         parser.error(f"--data {args.data}: no dataset.json (make it with `make validation` or generate_dataset)")
-    try:
-        model = load_model(args.model)
-    except ModelLoadError as exc:
-        parser.error(f"--model: {exc}")
+    model = load_model_or_refuse(parser, args.model)
     base = model.meta.get("operating_point")
     if not base or model.spec.kind != "residual":
         parser.error(f"--model {model.path}: needs a residual model with an operating point (class prior)")

@@ -342,3 +342,11 @@ def load_model(path: str | Path | None = None, expect_window: int | None = None)
     module.eval()
     return LoadedModel(module=module, meta=meta, path=path, spec=spec, observability=observability,
                        log_prior=log_prior)
+
+
+def load_model_or_refuse(parser, path: str | Path | None) -> LoadedModel:
+    """`load_model` for a command line: a model that cannot be loaded ends it through `parser.error`, named."""
+    try:
+        return load_model(path)
+    except ModelLoadError as exc:
+        parser.error(f"--model: {exc}")

@@ -18,7 +18,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fault_monitor.model_io import LoadedModel, ModelLoadError, describe_operating_point, load_model
+from fault_monitor.model_io import LoadedModel, describe_operating_point, load_model_or_refuse
 from fault_monitor.replay import ReplayOptions, replay_offline
 from fault_monitor.resources import SOURCE_ROOT as REPO
 
@@ -46,10 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=REPO / "bags" / "expected.json",
                         help="where to write (default bags/expected.json, what test_bags_replay checks)")
     args = parser.parse_args(argv)
-    try:
-        model = load_model(args.model)
-    except ModelLoadError as exc:
-        parser.error(f"--model: {exc}")
+    model = load_model_or_refuse(parser, args.model)
     out = {p.name: expectations(p, model) for p in sorted((REPO / "bags").glob("*.mcap"))}
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     for name, r in out.items():

@@ -18,7 +18,7 @@ import math
 import sys
 from pathlib import Path
 
-from fault_monitor.model_io import ModelLoadError, check_metadata, load_model, metadata_path
+from fault_monitor.model_io import check_metadata, load_model_or_refuse, metadata_path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,10 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (math.isfinite(args.seconds) and args.seconds >= 0):
         parser.error(f"--seconds must be a finite number of seconds >= 0, got {args.seconds}")
-    try:
-        model = load_model(args.model)
-    except ModelLoadError as exc:
-        parser.error(f"--model: {exc}")
+    model = load_model_or_refuse(parser, args.model)
     if not model.observability.offset_rule_out:
         parser.error(f"--model {model.path}: has no offset rule-out (its sensor fit does not restart at an onset): "
                      "there is nothing to wait for")
