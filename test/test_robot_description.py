@@ -99,6 +99,7 @@ def test_robot_description_topic_updates_the_model_and_a_bad_one_is_kept_out(rcl
         observability = next(s for s in monitor.diagnostics_task.statuses(0) if s.name.endswith("observability"))
         values = {kv.key: kv.value for kv in observability.values}
         assert values["calibration"].startswith("none: the URDF's dynamics"), values    # no calibration given
+        assert values["offset_rule_out"] == "off", values    # this fixture's fit does not restart at an onset
         before = monitor.pipeline.features.filter
         pub.publish(String(data="this is not a URDF"))
         end = time.monotonic() + 30

@@ -144,6 +144,10 @@ class DiagnosticsTask:
             said = [TWINS[m] for m, h in zip(HIDDEN_MODES, hidden) if h and m in TWINS]
             values[joint] = "; ".join(said) if said else "every fault class distinguishable"
         values |= self.static_offsets
+        rule = self.pipeline.model.observability
+        values["offset_rule_out"] = (f"on: an offset claim the window's estimate excludes counts as healthy once the "
+                                     f"sensor fit has {rule.offset_rule_out_settle_s:g} s since it last restarted"
+                                     if rule.offset_rule_out else "off")
         robot = self.robot
         values["robot_model"] = robot.source if robot else "none (Eq. 12 input)"
         if robot is not None:
