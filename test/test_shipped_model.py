@@ -19,9 +19,11 @@ from fault_monitor.evaluate import evaluate, report_text
 from fault_monitor.labels import CODES, HEALTHY
 from fault_monitor.metrics import ceiling, observability_summary, observable_windows, summarize
 from fault_monitor.model_io import class_powers, describe_operating_point, load_model
-from fault_monitor.observability import MODE, window_labels
-from fault_monitor.windows import assign_visibility
-from sim_joint.generate_dataset import generate
+from fault_monitor.dataset import EpisodeRecord
+from fault_monitor.observability import MODE, SIGNAL, hidden_modes, window_labels
+from fault_monitor.windows import assign_visibility, episode_signals
+from sim_joint.generate_dataset import generate, simulate
+from sim_joint.protocols import generalization_episodes
 from sim_joint.robot import JOINT_NAMES
 
 UNSEEN_SEED = 20261212  # never used to generate training data (the shipped model: seed 1)
@@ -260,3 +262,43 @@ def test_bench_scripts_refuse_bad_input_by_name(tmp_path, capsys, unseen, bench_
         bench_script(script).main([a.format(tmp=tmp_path, unseen=unseen) for a in args])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, err
+
+
+def test_a_restarted_fit_reads_a_real_offset_small_until_it_settles(model):
+    """Unseen episode 20 (seed 20261215): a 1.38 deg wrist1 F8 that the rule-out took, at once, for 8 windows.
+
+    The restarted fit reads the offset at half its size with a small standard error for about a
+    second; the shipped wait (3 s after the restart) keeps every window of that second from being
+    ruled out, where ruling out at once takes some (README, "An offset ruled out too early").
+    """
+    spec = generalization_episodes(20261215, 100)[20]
+    assert spec.label == "F8" and spec.fault_joint == 3 and spec.fault.sensor_offset == pytest.approx(0.0241, abs=1e-4)
+    arrays = simulate(spec)
+    signals = episode_signals(EpisodeRecord(spec.to_dict(), ""), arrays, model.spec, JOINT_NAMES)[3]   # (C, T)
+    onset = int(round(spec.onset_s * 1000))
+    offset = signals[SIGNAL["offset_z"]] * signals[SIGNAL["offset_std"]]
+    early = np.degrees(np.abs(offset[onset + 400: onset + 1000]))
+    assert early.max() < 1.0, early.max()                                   # a 1.38 deg offset read under 1 deg
+    assert np.degrees(np.abs(offset[onset + 2000: onset + 3000])).min() > 1.0     # settled: the offset
+    starts = np.arange(onset + 64, onset + 1200, 64)                        # windows after the step, within 3 s
+    windows = np.stack([signals[:, s: s + model.window] for s in starts])
+    joint = np.full(len(starts), 3)
+    at_once = replace(model.observability, offset_rule_out_settle_s=0.0)
+    ruled_out = MODE["sensor_offset_ruled_out"]
+    assert hidden_modes(windows, joint, True, at_once)[:, ruled_out].any()
+    assert model.observability.offset_rule_out_settle_s == 3.0
+    assert not hidden_modes(windows, joint, True, model.observability)[:, ruled_out].any()
+
+
+def test_the_sensor_fit_trace_prints_the_fit_and_refuses_bad_choices_by_name(unseen, capsys):
+    tool = load_script(REPO / "tools" / "sensor_fit_trace.py")
+    assert tool.main(["--data", str(unseen), "--episode", "0", "--joint", "wrist1_joint", "--after", "0.3"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("episode 0: ") and "fit_age s" in out[1] and len(out) == 2 + 5
+    for args, expected in ((["--joint", "elbow"], "--joint 'elbow': the dataset's joints are shoulder_joint"),
+                           (["--episode", "999"], "--episode 999: not in"),
+                           (["--every", "0"], "--every must be >= 1 ms")):
+        with pytest.raises(SystemExit) as refused:
+            tool.main(["--data", str(unseen), "--episode", "0", "--joint", "wrist1_joint", *args])
+        err = capsys.readouterr().err
+        assert refused.value.code == 2 and expected in err and "Traceback" not in err, err
