@@ -104,6 +104,14 @@ def test_invalid_mismatch_is_refused(magnitude, seed):
         ModelMismatch(magnitude, seed)
 
 
+def assert_refused(bench, args: list[str], expected: str, capsys) -> None:
+    """Assert that the bench's main ends with exit 2 and `expected` on stderr, no traceback."""
+    with pytest.raises(SystemExit) as exit_info:
+        bench.main(args)
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)
+
+
 def test_the_tolerance_stops_at_the_first_level_with_a_healthy_false_alarm(monkeypatch):
     """bench_mismatch called 20 % the tolerance of a model with an alarm at 10 % and none at 20 %."""
     monkeypatch.syspath_prepend(str(REPO / "bench"))   # the bench scripts import their common.py
@@ -147,10 +155,7 @@ def test_each_level_is_seeded_by_its_value_and_bad_levels_are_refused_by_name(mo
                            (["--episodes", "0"], "--episodes must be >= 1"),
                            (["--healthy-minutes", "0"], "--healthy-minutes > 0"),
                            (["--model", str(tmp_path / "none.pt")], "none.pt: model file not found")]:
-        with pytest.raises(SystemExit) as exit_info:
-            bench.main(args)
-        err = capsys.readouterr().err
-        assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)
+        assert_refused(bench, args, expected, capsys)
 
 
 def test_bench_no_commands_refuses_bad_counts_by_name(monkeypatch, tmp_path, capsys):
@@ -161,10 +166,7 @@ def test_bench_no_commands_refuses_bad_counts_by_name(monkeypatch, tmp_path, cap
                            (["--healthy-minutes", "0"], "--healthy-minutes must be > 0"),
                            (["--healthy-minutes", "nan"], "--healthy-minutes must be > 0"),
                            (["--model", str(tmp_path / "none.pt")], "none.pt: model file not found")]:
-        with pytest.raises(SystemExit) as exit_info:
-            bench.main(args)
-        err = capsys.readouterr().err
-        assert exit_info.value.code == 2 and expected in err and "Traceback" not in err, (args, err)
+        assert_refused(bench, args, expected, capsys)
     import common    # bench/common.py, as the bench imports it
 
     monkeypatch.setattr(common, "RESULTS", tmp_path)
