@@ -17,7 +17,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -43,7 +43,7 @@ def main() -> int:
         return 2
     shipped = json.loads((REPO / "models/dcnn.json").read_text())
     trained = shipped["training"]
-    config = TrainConfig(**{k: trained[k] for k in TrainConfig().to_dict() if k in trained})
+    config = TrainConfig(**{k: trained[k] for k in asdict(TrainConfig()) if k in trained})
     config = replace(config, epochs=args.epochs, patience=args.epochs + 1, progress=False)
 
     started = time.perf_counter()

@@ -68,7 +68,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--restart-jump-deg", type=float, default=0.0,
                         help="the residual input's sensor fit restarts at a position step above this (degrees; "
                         "default 0, never: the recipe of the tables before 2026-12-25; `make model` ships 0.1)")
+    parser.add_argument("--ema-decay", type=float, default=0.0,
+                        help="the DCNN validates and keeps a moving average of its weights, this decay per step "
+                        "(default 0, none: every table before 2026-12-25's seeds_ema; training.TrainConfig)")
     args = parser.parse_args(argv)
+    if not 0 <= args.ema_decay < 1:
+        parser.error(f"--ema-decay must lie in [0, 1), got {args.ema_decay}")
     if not (math.isfinite(args.restart_jump_deg) and args.restart_jump_deg >= 0):
         parser.error(f"--restart-jump-deg must be a finite angle >= 0 degrees, got {args.restart_jump_deg}")
     for flag, value in (("--seeds", args.seeds), ("--baseline-epochs", args.baseline_epochs),
@@ -87,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
                                 seed_protocols=tuple(args.seed_protocols), seeds=args.seeds,
                                 variant_protocols=tuple(args.variant_protocols),
                                 noise_protocols=tuple(args.noise_protocols), baseline=baseline,
-                                workers=args.workers, restart_jump_deg=args.restart_jump_deg)
+                                workers=args.workers, restart_jump_deg=args.restart_jump_deg,
+                                ema_decay=args.ema_decay)
     settings = replace(settings, **{k: v for k, v in (("results", args.results), ("cache", args.cache)) if v})
     settings.results.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(THREADS)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="observability: sensor offset and gain each against healthy and against each other "
                         "(default off: the marginal rule, the shipped model's; observability.py)")
     defaults = TrainConfig()
-    for name, value in defaults.to_dict().items():
+    for name, value in asdict(defaults).items():   # every field, ema_decay too (to_dict drops it at 0)
         if name == "progress":
             continue
         parser.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value)
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     if not (math.isfinite(args.restart_jump_deg) and args.restart_jump_deg >= 0):
         parser.error(f"--restart-jump-deg must be a finite angle >= 0, got {args.restart_jump_deg}")
     try:
-        config = TrainConfig(**{k: getattr(args, k) for k in defaults.to_dict() if k != "progress"})
+        config = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults) if k != "progress"})
     except TrainConfigError as exc:
         parser.error(f"--{exc.setting.replace('_', '-')} {exc.requirement}")
     try:

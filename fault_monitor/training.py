@@ -46,6 +46,10 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     progress: bool = True
+    # Per-step decay of an exponential moving average of the weights (0: none, the raw weights).
+    # Validated and kept is the average: one epoch's weights are a noisy draw (the paper protocol's
+    # validation loss jumps 5x between epochs), and the best of such draws picked one seed's epoch 2.
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         # refused here, not deep in the loop: epochs 0 saved an untrained model, max_per_class 0
@@ -61,9 +65,18 @@ class TrainConfig:
             raise TrainConfigError("lr_decay", f"must lie in (0, 1], got {self.lr_decay}")
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise TrainConfigError("weight_decay", f"must be a finite number >= 0, got {self.weight_decay}")
+        if not 0 <= self.ema_decay < 1:   # NaN fails too
+            raise TrainConfigError("ema_decay", f"must lie in [0, 1), got {self.ema_decay}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """Return the recipe as recorded (metadata, comparison cache keys); ema_decay only when used.
+
+        Without the average the dict is the one every earlier model and cached run recorded.
+        """
+        out = asdict(self)
+        if not self.ema_decay:
+            del out["ema_decay"]
+        return out
 
 
 @dataclass
@@ -127,8 +140,28 @@ def _evaluate(model: nn.Module, windows: WindowSet, index: np.ndarray, batch_siz
     return loss, float((logits.argmax(1) == windows.label[index]).mean())
 
 
+def average_into(average: nn.Module, model: nn.Module, decay: float) -> None:
+    """Move `average`'s state (weights and batch-norm statistics) a share 1 - decay towards `model`'s."""
+    with torch.no_grad():
+        current = model.state_dict()
+        for name, value in average.state_dict().items():
+            if value.is_floating_point():
+                value.lerp_(current[name], 1.0 - decay)
+            else:   # batch norm's step counter
+                value.copy_(current[name])
+
+
+def ema_decay_at(step: int, decay: float) -> float:
+    """Return the average's decay after `step` optimiser steps: short at first, so the random start fades fast."""
+    return min(decay, (1.0 + step) / (10.0 + step))
+
+
 def fit(model: nn.Module, train: WindowSet, val: WindowSet, config: TrainConfig) -> History:
-    """Train `model` in place (its best-validation-loss weights are restored at the end)."""
+    """Train `model` in place (its best-validation-loss weights are restored at the end).
+
+    With `config.ema_decay` the weights validated, and restored at the end, are the moving
+    average of the trained ones (`average_into`), not the trained ones themselves.
+    """
     seed_everything(config.seed)
     torch.set_num_threads(config.threads)
     rng = np.random.default_rng(config.seed)
@@ -138,6 +171,9 @@ def fit(model: nn.Module, train: WindowSet, val: WindowSet, config: TrainConfig)
     val_index = balanced_epoch(val.label, max(200, config.max_per_class // 3), np.random.default_rng(config.seed + 1))
     history = History()
     best_loss, best_state, stale = float("inf"), copy.deepcopy(model.state_dict()), 0
+    average = copy.deepcopy(model) if config.ema_decay else None
+    scored = average if average is not None else model
+    steps = 0
     start = time.perf_counter()
     for epoch in range(config.epochs):
         model.train()
@@ -157,11 +193,14 @@ def fit(model: nn.Module, train: WindowSet, val: WindowSet, config: TrainConfig)
                                          f"lower the learning rate (now {schedule.get_last_lr()[0]:g})")
             loss.backward()
             optimiser.step()
+            if average is not None:
+                steps += 1
+                average_into(average, model, ema_decay_at(steps, config.ema_decay))
             total += len(idx)
             correct += int((logits.argmax(1) == y).sum())
             loss_sum += loss.item() * len(idx)
             bar.set_postfix(loss=f"{loss_sum / total:.4f}", acc=f"{correct / total:.4f}")
-        val_loss, val_acc = _evaluate(model, val, val_index, 512)
+        val_loss, val_acc = _evaluate(scored, val, val_index, 512)
         record = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "train_loss": loss_sum / total,
                   "train_acc": correct / total, "val_loss": val_loss, "val_acc": val_acc,
                   "seconds": time.perf_counter() - start}
@@ -171,7 +210,7 @@ def fit(model: nn.Module, train: WindowSet, val: WindowSet, config: TrainConfig)
                        f"acc {record['train_acc']:.4f}  val loss {val_loss:.4f} acc {val_acc:.4f}")
         schedule.step()
         if val_loss < best_loss - 1e-4:
-            best_loss, best_state, stale = val_loss, copy.deepcopy(model.state_dict()), 0
+            best_loss, best_state, stale = val_loss, copy.deepcopy(scored.state_dict()), 0
             history.best_epoch = epoch + 1
         else:
             stale += 1

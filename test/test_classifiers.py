@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+from torch import nn
 
 from fault_monitor.classifiers.base import WindowClassifier
 from fault_monitor.classifiers.dcnn import DCNN
@@ -22,7 +24,7 @@ from fault_monitor.classifiers.svm import SVMMethod
 from fault_monitor.dataset import Dataset, append_index, write_episode, write_header
 from fault_monitor.model_input import InputSpec
 from fault_monitor.labels import NUM_CLASSES
-from fault_monitor.training import TrainConfig
+from fault_monitor.training import TrainConfig, average_into, ema_decay_at
 from fault_monitor.windows import WindowSet, build_windows
 from sim_joint.generate_dataset import simulate
 from sim_joint.protocols import paper_episodes
@@ -128,3 +130,28 @@ def test_the_same_training_command_gives_the_same_network(tiny_dataset, tmp_path
     other_seed = train_dcnn(tiny_dataset.root, tmp_path / "c" / "m.pt", window=WINDOW, hop=8,
                             config=replace(config, seed=1))
     assert other_seed["model_id"] != first["model_id"]
+
+
+def test_the_weight_average_moves_each_state_entry_its_share_and_forgets_the_start_fast():
+    average, trained = nn.BatchNorm1d(2), nn.BatchNorm1d(2)
+    with torch.no_grad():
+        average.weight.fill_(0.0)
+        trained.weight.fill_(1.0)
+        trained.running_mean.fill_(4.0)
+    trained.num_batches_tracked.fill_(7)
+    average_into(average, trained, 0.75)
+    assert torch.allclose(average.weight, torch.full((2,), 0.25))        # weights: a quarter of the way
+    assert torch.allclose(average.running_mean, torch.full((2,), 1.0))   # batch-norm statistics too
+    assert int(average.num_batches_tracked) == 7                          # the step counter is copied
+    assert ema_decay_at(1, 0.995) == pytest.approx(2 / 11) and ema_decay_at(10_000, 0.995) == 0.995
+
+
+def test_with_the_weight_average_the_dcnn_keeps_the_average_and_still_learns(tiny_windows):
+    train, val, test = (tiny_windows.of_split(s) for s in ("train", "val", "test"))
+    raw, averaged = DCNNMethod(TWO_EPOCHS), DCNNMethod(replace(TWO_EPOCHS, ema_decay=0.9))
+    raw.fit(train, val, seed=0)
+    averaged.fit(train, val, seed=0)
+    # the same seed draws the same batches: only the weights kept differ
+    assert not np.allclose(raw.predict_windows(test), averaged.predict_windows(test))
+    accuracy = float((averaged.predict_windows(test).argmax(1) == test.label).mean())
+    assert accuracy > BEATS_CHANCE, f"DCNN with the weight average: {accuracy:.3f} after 2 epochs"

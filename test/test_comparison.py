@@ -15,7 +15,7 @@ import pytest
 from conftest import REPO, load_script
 
 from fault_monitor.comparison.noise import add_input_noise, stream_noise_windows
-from fault_monitor.comparison.runs import find_run
+from fault_monitor.comparison.runs import find_run, run_name
 from fault_monitor.comparison.scores import figures
 from fault_monitor.comparison.settings import Settings, load_average
 from fault_monitor.comparison.stages import combined_report, stage_methods, stage_seeds
@@ -197,6 +197,20 @@ def test_the_restart_setting_reaches_the_residual_input_and_keys_its_own_cache(s
     assert not store.observability("paper", 512).offset_rule_out
     calibrations = sorted(p.name for p in (settings.cache / "calibration").glob("paper_residual_*.json"))
     assert len(calibrations) == 2 and sum(name.endswith("_restart0.1.json") for name in calibrations) == 1
+
+
+def test_a_weight_averaged_dcnn_has_its_own_cache_directory_and_key(settings, store):
+    """`--ema-decay` trains other DCNN runs: they must neither be served the default's nor overwrite it."""
+    averaged = replace(settings, ema_decay=0.995)
+    assert averaged.train_config("DCNN").ema_decay == 0.995 and averaged.train_config("SVM").ema_decay == 0.0
+    assert run_name("DCNN", "e", 512, 3, recipe_tag=averaged.run_tag) == "dcnn_e_N512_s3_ema0.995"
+    assert run_name("SVM", "e", 512, 3, recipe_tag=averaged.run_tag) == "svm_e_N512_s3"   # the SVM's is the same
+    assert find_run(settings, store, "paper", "DCNN") is not None
+    assert find_run(averaged, store, "paper", "DCNN") is None   # nothing trained with the average yet
+    cli = load_script(REPO / "bench" / "compare_methods.py")
+    for value in ("1", "-0.1", "nan"):
+        with pytest.raises(SystemExit):
+            cli.parse(["--stage", "seeds", "--ema-decay", value])
 
 
 def test_the_cli_refuses_a_restart_step_that_is_not_an_angle(capsys):

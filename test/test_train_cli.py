@@ -18,6 +18,8 @@ from fault_monitor.training import TrainConfig
     (["--lr-decay", "1.5"], "--lr-decay must lie in (0, 1]"),
     (["--weight-decay", "-1"], "--weight-decay must be a finite number >= 0"),
     (["--seed", "-1"], "--seed must be >= 0"),
+    (["--ema-decay", "1"], "--ema-decay must lie in [0, 1)"),     # an average that never moves off the start
+    (["--ema-decay", "nan"], "--ema-decay must lie in [0, 1)"),
 ])
 def test_unworkable_settings_are_refused_with_the_flag_named(tmp_path, capsys, args, expected):
     with pytest.raises(SystemExit) as exit_info:
@@ -33,6 +35,12 @@ def test_the_library_refuses_them_too():
     with pytest.raises(ValueError, match="lr_decay must lie in"):
         TrainConfig(lr_decay=float("inf"))
     assert TrainConfig().epochs >= 1   # the defaults are valid
+
+
+def test_the_recipe_records_the_weight_average_only_when_it_is_used():
+    """Every earlier model's metadata and every cached comparison run was keyed by the dict without it."""
+    assert "ema_decay" not in TrainConfig().to_dict()
+    assert TrainConfig(ema_decay=0.995).to_dict()["ema_decay"] == 0.995
 
 
 def test_an_output_below_a_file_is_refused_before_training(tmp_path, capsys):

@@ -32,8 +32,10 @@ from fault_monitor.train import DEFAULT_WINDOW
 from fault_monitor.windows import WindowSet
 
 
-def run_name(method: str, variant: str, window: int, seed: int, tag: str = "") -> str:
-    return f"{method.lower().replace('-', '')}_{variant}_N{window}_s{seed}" + (f"_{tag}" if tag else "")
+def run_name(method: str, variant: str, window: int, seed: int, tag: str = "", recipe_tag: str = "") -> str:
+    """Return the run's cache directory name; `recipe_tag` (Settings.run_tag) tags the DCNN's only."""
+    tags = [t for t in (tag, recipe_tag if method == "DCNN" else "") if t]
+    return f"{method.lower().replace('-', '')}_{variant}_N{window}_s{seed}" + "".join(f"_{t}" for t in tags)
 
 
 @dataclass
@@ -93,7 +95,7 @@ def run_key(settings: Settings, store: WindowStore, protocol: str, method: str, 
 def find_run(settings: Settings, store: WindowStore, protocol: str, method: str, variant: str = NEW_INPUT,
              window: int = DEFAULT_WINDOW, seed: int = 0, tag: str = "", **overrides) -> Run | None:
     """Return the cached run of these settings, if one with the same key exists (nothing is trained)."""
-    run = load_run(settings, protocol, run_name(method, variant, window, seed, tag))
+    run = load_run(settings, protocol, run_name(method, variant, window, seed, tag, settings.run_tag))
     key = run_key(settings, store, protocol, method, variant, window, seed, overrides)
     return run if run is not None and run.result.get("key") == key else None
 
@@ -104,7 +106,7 @@ def train_run(settings: Settings, store: WindowStore, protocol: str, method: str
     cached = find_run(settings, store, protocol, method, variant, window, seed, tag, **overrides)
     if cached is not None:
         return cached
-    directory = settings.cache / protocol / run_name(method, variant, window, seed, tag)
+    directory = settings.cache / protocol / run_name(method, variant, window, seed, tag, settings.run_tag)
     key = run_key(settings, store, protocol, method, variant, window, seed, overrides)
     ws = store.get(protocol, window, variant)
     train, val, test = ws.of_split("train"), ws.of_split("val"), test_windows(ws, settings.quick)

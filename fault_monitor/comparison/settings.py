@@ -78,6 +78,14 @@ class Settings:
     # The residual input's sensor fit restarts at a position step above this (degrees; 0: never, the
     # recipe every table before 2026-12-25 was made with; `make model` ships 0.1 since 2026-12-24).
     restart_jump_deg: float = 0.0
+    # The DCNN's weights averaged over its training steps (TrainConfig.ema_decay; 0: the raw weights,
+    # every table before 2026-12-25's seeds_ema). Its runs get their own cache directories (run_tag).
+    ema_decay: float = 0.0
+
+    @property
+    def run_tag(self) -> str:
+        """What the cache directory of a DCNN run of this recipe adds to its name ("" for the default)."""
+        return f"ema{self.ema_decay:g}" if self.ema_decay else ""
 
     def data(self, protocol: str) -> Path:
         return self.paper_data if protocol == "paper" else self.generalization_data
@@ -86,6 +94,8 @@ class Settings:
         recipe = dict(QUICK_RECIPE if self.quick else SHIPPED_RECIPE)
         if method != "DCNN" and not self.quick:
             recipe |= self.baseline
+        if method == "DCNN" and self.ema_decay:
+            recipe["ema_decay"] = self.ema_decay
         return replace(TrainConfig(threads=THREADS, progress=False), **(recipe | overrides))
 
     def command_dropout(self, variant: str) -> float:
