@@ -156,6 +156,25 @@ def test_a_frozen_encoder_that_recovers_is_neither_claimed_nor_latched_as_an_off
     assert d.label is get_label("F2") and d.latched and d.held_by is None
 
 
+def test_a_sensor_gain_that_ends_is_not_latched_as_an_offset():
+    """faults_b, wrist3: a 0.85 gain cleared at 5.5 s steps the reading by (1 - lambda) q, an onset's look.
+
+    A candidate model (the weights' moving average) said F2 for three hops after the clear, and the
+    latch kept F2 on the healthy joint for the bag's last 18 s.
+    """
+    t = Tracker(1, debounce=3, confidence_threshold=0.6)
+    assert feed(t, ["F1"] * 3, VISIBLE)[-1].label is get_label("F1")
+    d = feed(t, ["F2"] * 3, ONSET, jump=JUMP, start=3)           # the gain ends: the reading steps
+    assert d[-1].label is get_label("F2") and not d[-1].latched   # the windows' word, not an onset's latch
+    d = feed(t, ["F10"] * 3, SHOULDER, start=6)                   # the step has left the window
+    assert d[-1].label is get_label("F10") and not d[-1].latched
+    later = Tracker(1, debounce=3, confidence_threshold=0.6)      # long after a gain: an onset again
+    feed(later, ["F1"] * 3, VISIBLE)
+    feed(later, ["F10"] * 70, VISIBLE, start=3)
+    d = feed(later, ["F2"] * 3, ONSET, jump=JUMP, start=73)[-1]
+    assert d.label is get_label("F2") and d.latched
+
+
 def feed_arm(tracker, codes_per_joint, start, jumps=None):
     """One hop per row of codes, every joint classified at once (classify_hop); returns the last hop's decisions.
 

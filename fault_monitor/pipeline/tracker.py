@@ -19,7 +19,9 @@ label is the windows' word alone and follows them back. The latch clears
     ~/clear_latched service).
 It never latches an offset within RECOVERY_NS (3 s) of a sensor-malfunction label: a frozen
 encoder that recovers jumps to the joint's true position, which looks like an offset's onset
-and is not one.
+and is not one. Nor within RECOVERY_NS of a sensor-gain label on the same joint: a gain that
+ends steps the reading by (1 - lambda) q, the same look (faults_b's wrist3 F1 clearing, read as
+F2 by a candidate model and latched for the rest of the bag).
 
 A window that says a sensor offset (F2, F8) where even the fault model's largest offset would
 stay hidden and no onset is in it (`sensor_offset_largest`) counts as its healthy twin (F10,
@@ -120,6 +122,7 @@ class JointTrack:
     last_jump: float = 0.0                 # the latest significant jump (rad)
     jumps_ns: tuple[int, ...] = ()         # hops with a significant jump, the last JUMP_MEMORY_NS
     malfunction_ns: int | None = None      # the latest hop whose label was a sensor malfunction
+    sensor_gain_ns: int | None = None      # the latest hop whose label was a sensor gain (F1, F5, F9)
     evidence_since_ns: int = 0             # first window of the run that made the current label
     sensor_fault: tuple[int, int] | None = None   # (evidence since, latest hop) of a sensor gain or offset label
     raw: FaultLabel | None = None          # the latest window's own prediction ...
@@ -263,6 +266,8 @@ class Tracker:
         if label.sensor is FaultKind.MALFUNCTION:
             track.malfunction_ns = stamp_ns
         elif label.sensor in (FaultKind.GAIN, FaultKind.OFFSET):
+            if label.sensor is FaultKind.GAIN:
+                track.sensor_gain_ns = stamp_ns
             # a label that lapsed less than NEIGHBOUR_HOLD_NS ago and came back is the same fault
             lapsed = track.sensor_fault is None or stamp_ns - track.sensor_fault[1] >= NEIGHBOUR_HOLD_NS
             track.sensor_fault = (track.evidence_since_ns if lapsed else track.sensor_fault[0], stamp_ns)
@@ -290,6 +295,8 @@ class Tracker:
             return
         if track.malfunction_ns is not None and stamp_ns - track.malfunction_ns <= RECOVERY_NS:
             return   # the jump is a frozen encoder catching up with the joint (it recovered), not an onset
+        if track.sensor_gain_ns is not None and stamp_ns - track.sensor_gain_ns <= RECOVERY_NS:
+            return   # the jump is a sensor gain ending (the reading steps by (1 - lambda) q), not an onset
         if not any(at >= track.evidence_since_ns - JUMP_MEMORY_NS for at in track.jumps_ns):
             return   # no onset step: the windows' word alone, which they may take back (bench_mismatch: a
             #          healthy wrist3 read as F2 for 10 hops, then latched for good)
