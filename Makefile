@@ -19,7 +19,7 @@ export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONUNBUFFERED := 1
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test demo bench compare model evaluate validation ensemble ensemble-1600 torque-lead torque-lead-benches data-scale bags dataset clean
+.PHONY: venv test demo bench compare model evaluate validation ensemble ensemble-1600 torque-lead torque-lead-benches data-scale ema-lead bags dataset clean
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@echo "== creating $(VENV) (first use only)"
@@ -119,6 +119,25 @@ ensemble: $(STAMP) $(UNSEEN) $(VALIDATION) $(ENSEMBLE_MEMBERS)
 	$(BIN)/evaluate --model data/exp/ens3.pt --data data/validation --split all --hop 64 \
 		--out results/ensemble_lead/ens3_validation
 	$(BIN)/python bench/bench_monitor.py --skip-live --model data/exp/ens3.pt --tag ensemble3
+
+# The weights' moving-average lead (README, "The shipped recipe with the weights' average"): make model's
+# recipe with --ema-decay 0.995, F6's power chosen on validation (0.5), scored as the shipped model is.
+EMA_LEAD := data/exp/ema/dcnn.pt
+EMA_CLASS_ALPHA := $(CLASS_ALPHA) F6=0.5
+$(EMA_LEAD): | $(STAMP) $(GENERALIZATION)
+	$(BIN)/train --data data/generalization --out $@ $(MODEL_ARGS) --ema-decay 0.995
+ema-lead: $(STAMP) $(EMA_LEAD) $(UNSEEN) $(VALIDATION)
+	$(BIN)/python tools/set_operating_point.py --model $(EMA_LEAD) --class-alpha $(EMA_CLASS_ALPHA)
+	$(BIN)/evaluate --model $(EMA_LEAD) --data data/validation --split all --hop 64 --out results/validation_20261223/ema
+	$(BIN)/python bench/operating_point_search.py --model $(EMA_LEAD) --data data/validation \
+		--vary F6=0.25,0.5,0.75 F8=0.25,0.5 --tag ema_f6_f8_validation
+	$(BIN)/evaluate --model $(EMA_LEAD) --data data/unseen --split all --hop 64 --out results/ema/eval_unseen
+	$(BIN)/evaluate --model $(EMA_LEAD) --data data/unseen --split all --hop 64 --no-commands \
+		--out results/ema/eval_unseen_no_commands
+	$(BIN)/python bench/bench_monitor.py --skip-live --model $(EMA_LEAD) --tag ema
+	$(BIN)/python tools/bag_expectations.py --model $(EMA_LEAD) --out results/ema/bags_expected.json
+	$(BIN)/python bench/bench_no_commands.py --model $(EMA_LEAD) --tag ema
+	$(BIN)/python bench/bench_mismatch.py --model $(EMA_LEAD) --tag ema
 
 # The torque-pairing lead (README, "Timing: which torque drove which motion"): the shipped recipe on the
 # same 800 episodes identified and paired with torque_lead 1, scored on the same unseen and validation

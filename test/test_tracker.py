@@ -189,6 +189,29 @@ def feed_arm(tracker, codes_per_joint, start, jumps=None):
     return decisions
 
 
+def test_a_held_claim_broken_by_one_unsure_window_keeps_its_first_window():
+    """faults_b: wrist1's F2 (its own onset step) beside upperArm's F8, in runs broken by unsure windows.
+
+    Each run of 0.4-1.4 s was young again, so held again, for the offset's whole 3.5 s.
+    """
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    rows = [("F8", "F10")] * 3 + ([("F8", "F2")] * 8 + [("F8", "unsure")]) * 5
+    labelled_at, held = None, 0
+    for i, (first, second) in enumerate(rows):
+        stamp = (3 + i) * 50 * MS
+        t.note_jumps([JUMP, JUMP] if i == 0 else [0.0, 0.0], stamp)   # both onsets step their own reading
+        p = p_of("F2", 0.4) if second == "unsure" else p_of(second)
+        d = t.classify_hop([(0, p_of(first), VISIBLE), (1, p, VISIBLE)], True, stamp)[1]
+        held += d.held_by == 0
+        if labelled_at is None and d.label is get_label("F2"):
+            labelled_at = stamp
+    first_run = 6 * 50 * MS
+    assert held > 0                                        # held while young, as before ...
+    assert labelled_at is not None and labelled_at >= first_run + NEIGHBOUR_HOLD_NS   # ... counted from the first run
+    assert labelled_at < first_run + NEIGHBOUR_HOLD_NS + 10 * 50 * MS
+
+
 def test_a_sensor_malfunction_holds_new_faults_on_every_joint_until_it_has_settled():
     """Demo, frozen wrist2 encoder healed at 55 s: the neighbours' windows said F2 and F1 for 0.35-1.35 s."""
     t = Tracker(2, debounce=3, confidence_threshold=0.6)

@@ -44,7 +44,8 @@ fault while
     regressors overlap (the inertia and gravity coupling of neighbours) it shares a sensor
     error between them for a few hundred milliseconds, on the neighbour before the faulty
     joint is labelled too. A label that lapses and comes back within NEIGHBOUR_HOLD_NS is
-    the same fault: its windows began when the first label's did. A neighbour's label that
+    the same fault: its windows began when the first label's did; so is a held claim whose run
+    broke and resumed within NEIGHBOUR_HOLD_NS (`_claim_since`). A neighbour's label that
     lapsed before the claim began holds nothing (bench_monitor: holding claims for 1.5 s
     after a lapse held back the faulty joint itself, after a healthy neighbour's claim).
     Faults whose windows begin to agree at the same hop are not held;
@@ -125,6 +126,7 @@ class JointTrack:
     sensor_gain_ns: int | None = None      # the latest hop whose label was a sensor gain (F1, F5, F9)
     evidence_since_ns: int = 0             # first window of the run that made the current label
     sensor_fault: tuple[int, int] | None = None   # (evidence since, latest hop) of a sensor gain or offset label
+    held_claim: tuple[FaultLabel, int, int] | None = None   # (label, evidence since, latest hop) of a held claim
     raw: FaultLabel | None = None          # the latest window's own prediction ...
     confidence: float = 0.0                # ... its probability ...
     confident: bool = False                # ... at or above the threshold ...
@@ -204,7 +206,9 @@ class Tracker:
         self._record_sensor_labels(track, stamp_ns)
         held_by, because = None, ""
         if track.run >= self.debounce and said is not track.current:
-            held_by, because = self._holder(j, said, stamp_ns, track.run_since_ns) if said.is_fault else (None, "")
+            since = self._claim_since(track, said)
+            held_by, because = self._holder(j, said, stamp_ns, since) if said.is_fault else (None, "")
+            track.held_claim = (said, since, stamp_ns) if held_by is not None else None
             if held_by is None:
                 track.current, track.since_ns, track.evidence_since_ns = said, stamp_ns, track.run_since_ns
                 self._maybe_latch(track, track.hidden, stamp_ns)
@@ -214,6 +218,20 @@ class Tracker:
             else State.LOW_CONFIDENCE
         return Decision(state, track.current, track.raw, track.confidence, self._ambiguous(track),
                         track.latched is not None, track.since_ns, track.probabilities, held_by, because)
+
+    @staticmethod
+    def _claim_since(track: JointTrack, said: FaultLabel) -> int:
+        """Return when the evidence for `said` began: a held claim that broke and resumed is the same claim.
+
+        A run of windows broken by one unsure window begins again; held, it would be young again and
+        held again (faults_b: a wrist1 F2 beside upperArm's F8, its runs of 0.4-1.4 s each held for
+        3.5 s). A run that resumes within NEIGHBOUR_HOLD_NS of the same label's held claim keeps its
+        first window, as a sensor label that lapses and comes back does.
+        """
+        claim = track.held_claim
+        if claim is not None and claim[0] is said and track.run_since_ns - claim[2] < NEIGHBOUR_HOLD_NS:
+            return claim[1]
+        return track.run_since_ns
 
     def _pending_malfunction(self, k: int) -> bool:
         """Joint k's windows agree on a sensor malfunction for `debounce` hops: its label at this hop."""
