@@ -121,6 +121,17 @@ def train_dcnn(data: Path, out: Path, window: int = DEFAULT_WINDOW, hop: int = D
     return describe_and_save(model, dataset, windows, history, config, hop, out, command)
 
 
+# The training recipe's flags (TrainConfig's fields) that need more than their name.
+RECIPE_HELP = {
+    "lr_decay": "multiplied into the learning rate after every epoch, in (0, 1]",
+    "patience": "epochs without a better validation loss before stopping",
+    "max_per_class": "training windows per class and epoch",
+    "ema_decay": "validate and keep a moving average of the weights, this decay per optimiser step, in [0, 1) "
+                 "(default 0: the trained weights themselves; README, \"The same seeds with the weights' moving "
+                 "average\")",
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -148,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, value in asdict(defaults).items():   # every field, ema_decay too (to_dict drops it at 0)
         if name == "progress":
             continue
-        parser.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value)
+        parser.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value, help=RECIPE_HELP.get(name))
     args = parser.parse_args(argv)
     if args.window < 256 or args.window % 256:
         parser.error(f"--window must be a positive multiple of 256, got {args.window}")
