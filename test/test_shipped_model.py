@@ -302,3 +302,24 @@ def test_the_sensor_fit_trace_prints_the_fit_and_refuses_bad_choices_by_name(uns
             tool.main(["--data", str(unseen), "--episode", "0", "--joint", "wrist1_joint", *args])
         err = capsys.readouterr().err
         assert refused.value.code == 2 and expected in err and "Traceback" not in err, err
+
+
+def test_the_set_misses_tool_counts_the_misses_set_accuracy_counts(evaluated, unseen, capsys):
+    """Its totals are evaluate's own (both readings), split by age without losing a window."""
+    summary, windows, predicted = evaluated
+    tool = load_script(REPO / "tools" / "set_misses.py")
+    lines = tool.miss_lines(windows, predicted, list(JOINT_NAMES))
+    fault = int((windows.truth != HEALTHY.index).sum())
+    for reading, read in (("the network's word", summary["observability"]),
+                          ("as the monitor counts", summary["monitor_window_labels"])):
+        head = next(i for i, line in enumerate(lines) if line.startswith(reading))
+        misses = int(lines[head].split(":")[1].split()[0])
+        assert misses == round((1 - read["set_accuracy"]) * fault), (lines[head], read["set_accuracy"])
+        bands = lines[head + 1: head + len(tool.AGE_EDGES_S)]
+        assert sum(int(b.split(":")[1].split()[0]) for b in bands) == misses          # every miss in one band
+        assert sum(int(b.split("of")[1].split()[0]) for b in bands) == fault          # every fault window too
+    for args, expected in ((["--hop", "0"], "--hop must be >= 1"), (["--data", "/nonexistent"], "no dataset.json")):
+        with pytest.raises(SystemExit) as refused:
+            tool.main(["--data", str(unseen), *args])
+        err = capsys.readouterr().err
+        assert refused.value.code == 2 and expected in err and "Traceback" not in err, err
