@@ -210,6 +210,15 @@ def test_a_held_claim_broken_by_one_unsure_window_keeps_its_first_window():
     assert held > 0                                        # held while young, as before ...
     assert labelled_at is not None and labelled_at >= first_run + NEIGHBOUR_HOLD_NS   # ... counted from the first run
     assert labelled_at < first_run + NEIGHBOUR_HOLD_NS + 10 * 50 * MS
+    # without a step of its own (a healthy neighbour's flicker under model error): held as before, throughout
+    t = Tracker(2, debounce=3, confidence_threshold=0.6)
+    feed_arm(t, [("F10", "F10")] * 3, start=0)
+    for i, (first, second) in enumerate(rows):
+        stamp = (3 + i) * 50 * MS
+        t.note_jumps([JUMP, 0.0] if i == 0 else [0.0, 0.0], stamp)
+        p = p_of("F2", 0.4) if second == "unsure" else p_of(second)
+        assert t.classify_hop([(0, p_of(first), VISIBLE), (1, p, VISIBLE)], True, stamp)[1].label is not \
+            get_label("F2")
 
 
 def test_a_sensor_malfunction_holds_new_faults_on_every_joint_until_it_has_settled():

@@ -45,7 +45,8 @@ fault while
     error between them for a few hundred milliseconds, on the neighbour before the faulty
     joint is labelled too. A label that lapses and comes back within NEIGHBOUR_HOLD_NS is
     the same fault: its windows began when the first label's did; so is a held claim whose run
-    broke and resumed within NEIGHBOUR_HOLD_NS (`_claim_since`). A neighbour's label that
+    broke and resumed within NEIGHBOUR_HOLD_NS, if its own reading stepped (`_claim_since`).
+    A neighbour's label that
     lapsed before the claim began holds nothing (bench_monitor: holding claims for 1.5 s
     after a lapse held back the faulty joint itself, after a healthy neighbour's claim).
     Faults whose windows begin to agree at the same hop are not held;
@@ -226,10 +227,14 @@ class Tracker:
         A run of windows broken by one unsure window begins again; held, it would be young again and
         held again (faults_b: a wrist1 F2 beside upperArm's F8, its runs of 0.4-1.4 s each held for
         3.5 s). A run that resumes within NEIGHBOUR_HOLD_NS of the same label's held claim keeps its
-        first window, as a sensor label that lapses and comes back does.
+        first window, as a sensor label that lapses and comes back does, if the joint's own reading
+        stepped (JUMP_MEMORY_NS before that window): its own onset. Claims without one stay young
+        at every run (bench_mismatch, the URDF alone: merged, the flickering claims of a healthy
+        arm under model error were labelled, 161 -> 191 false alarms per joint-hour at 10 %).
         """
         claim = track.held_claim
-        if claim is not None and claim[0] is said and track.run_since_ns - claim[2] < NEIGHBOUR_HOLD_NS:
+        if claim is not None and claim[0] is said and track.run_since_ns - claim[2] < NEIGHBOUR_HOLD_NS \
+                and any(at >= claim[1] - JUMP_MEMORY_NS for at in track.jumps_ns):
             return claim[1]
         return track.run_since_ns
 
