@@ -149,11 +149,16 @@ def test_a_frozen_encoder_that_recovers_is_neither_claimed_nor_latched_as_an_off
     assert d[-1].label is get_label("F10") and d[-1].held_by == 0 and not d[-1].latched
     d = feed(t, ["F10"] * 3, SHOULDER, start=9)                  # the jump has left the window
     assert d[-1].label is get_label("F10") and not d[-1].latched
-    later = Tracker(1, debounce=3, confidence_threshold=0.6)     # long after a malfunction: an onset again
-    feed(later, ["F3"] * 3, VISIBLE)
-    feed(later, ["F10"] * 70, VISIBLE, start=3)
-    d = feed(later, ["F2"] * 3, ONSET, jump=JUMP, start=73)[-1]
+    d = offset_onset_long_after("F3")                              # long after a malfunction: an onset again
     assert d.label is get_label("F2") and d.latched and d.held_by is None
+
+
+def offset_onset_long_after(code):
+    """Return the decision on an F2 onset 3.5 s after a `code` label ended (beyond RECOVERY_NS)."""
+    t = Tracker(1, debounce=3, confidence_threshold=0.6)
+    feed(t, [code] * 3, VISIBLE)
+    feed(t, ["F10"] * 70, VISIBLE, start=3)
+    return feed(t, ["F2"] * 3, ONSET, jump=JUMP, start=73)[-1]
 
 
 def test_a_sensor_gain_that_ends_is_not_latched_as_an_offset():
@@ -168,10 +173,7 @@ def test_a_sensor_gain_that_ends_is_not_latched_as_an_offset():
     assert d[-1].label is get_label("F2") and not d[-1].latched   # the windows' word, not an onset's latch
     d = feed(t, ["F10"] * 3, SHOULDER, start=6)                   # the step has left the window
     assert d[-1].label is get_label("F10") and not d[-1].latched
-    later = Tracker(1, debounce=3, confidence_threshold=0.6)      # long after a gain: an onset again
-    feed(later, ["F1"] * 3, VISIBLE)
-    feed(later, ["F10"] * 70, VISIBLE, start=3)
-    d = feed(later, ["F2"] * 3, ONSET, jump=JUMP, start=73)[-1]
+    d = offset_onset_long_after("F1")                               # long after a gain: an onset again
     assert d.label is get_label("F2") and d.latched
 
 
